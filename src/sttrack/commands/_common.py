@@ -1,0 +1,58 @@
+"""Helpers shared by the sub-commands: output folders, JSON writing, worker pools."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, TypeVar
+
+from sttrack.errors import InputError
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def fresh_output_dir(path: str | Path) -> Path:
+    """Checks that an output folder is absent or empty, and creates it.
+
+    Raises:
+        InputError: if it exists and is not empty (we never mix old and new results).
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError("output exists and is not a folder", path=path)
+        if any(path.iterdir()):
+            raise InputError("output folder exists and is not empty; choose a new one or "
+                             "remove it", path=path)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Writes JSON under a temporary name in the target folder, then renames it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2, sort_keys=False)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def parallel_map(fn: Callable[[T], R], items: Iterable[T], workers: int) -> Iterator[R]:
+    """Maps ``fn`` over ``items`` in order, in ``workers`` processes (1: in this process)."""
+    items = list(items)
+    if workers <= 1 or len(items) <= 1:
+        yield from map(fn, items)
+        return
+    with ProcessPoolExecutor(max_workers=min(workers, len(items))) as pool:
+        yield from pool.map(fn, items)

@@ -136,7 +136,10 @@ class BoxTable:
         if kind is TableKind.DETECTIONS:
             if features is None:
                 features = np.full((n, feature_dim), np.nan, dtype=np.float32)
-            changes["features"] = np.asarray(features, np.float32).reshape(n, -1)
+            feats = np.asarray(features, np.float32)
+            # reshape(0, -1) is ambiguous for an empty table: keep the given width then.
+            width = feats.shape[-1] if feats.ndim == 2 else (feature_dim if n == 0 else -1)
+            changes["features"] = feats.reshape(n, width)
         if kind is TableKind.LABELS:
             changes["num_lidar_points"] = (
                 np.zeros(n, np.int32)

@@ -1,0 +1,1 @@
+"""Online trackers (``kf``, ``state-head``, ``stt``) on one shared framework (:mod:`.base`)."""

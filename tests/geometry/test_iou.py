@@ -1,0 +1,137 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sttrack.geometry.iou import bev_corners, bev_giou, bev_intersection, bev_iou, giou_3d, iou_3d
+
+
+def _poly(box):
+    return shapely.Polygon(bev_corners(np.asarray(box)[None])[0])
+
+
+def _ref(a, b):
+    """Shapely reference: (bev_iou, iou_3d, bev_giou, giou_3d) of one pair."""
+    pa, pb = _poly(a), _poly(b)
+    inter = pa.intersection(pb).area
+    union = pa.area + pb.area - inter
+    hull = shapely.MultiPoint(np.vstack([bev_corners(np.asarray(a)[None])[0],
+                                         bev_corners(np.asarray(b)[None])[0]])).convex_hull.area
+    top = min(a[2] + a[5] / 2, b[2] + b[5] / 2)
+    bottom = max(a[2] - a[5] / 2, b[2] - b[5] / 2)
+    inter3 = inter * max(top - bottom, 0.0)
+    union3 = a[3] * a[4] * a[5] + b[3] * b[4] * b[5] - inter3
+    h_union = max(a[2] + a[5] / 2, b[2] + b[5] / 2) - min(a[2] - a[5] / 2, b[2] - b[5] / 2)
+    bev = inter / union
+    iou3 = inter3 / union3
+    return bev, iou3, bev - (hull - union) / hull, iou3 - (hull * h_union - union3) / (hull * h_union)
+
+
+box = st.tuples(
+    st.floats(-6, 6), st.floats(-6, 6), st.floats(-1, 1),
+    st.floats(0.2, 8), st.floats(0.2, 4), st.floats(0.2, 3), st.floats(-4, 4),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(box, min_size=1, max_size=4), st.lists(box, min_size=1, max_size=4))
+def test_parity_with_shapely(boxes_a, boxes_b):
+    a = np.array(boxes_a)
+    b = np.array(boxes_b)
+    got = [bev_iou(a, b), iou_3d(a, b), bev_giou(a, b), giou_3d(a, b)]
+    for i in range(len(a)):
+        for j in range(len(b)):
+            ref = _ref(a[i], b[j])
+            for k in range(4):
+                assert got[k][i, j] == pytest.approx(ref[k], abs=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(box, min_size=1, max_size=5), st.lists(box, min_size=1, max_size=5))
+def test_symmetric_and_180_invariant(boxes_a, boxes_b):
+    a = np.array(boxes_a)
+    b = np.array(boxes_b)
+    flipped = a.copy()
+    flipped[:, 6] += np.pi
+    for fn in (bev_iou, iou_3d, bev_giou, giou_3d):
+        m = fn(a, b)
+        np.testing.assert_allclose(m, fn(b, a).T, atol=1e-12)
+        np.testing.assert_allclose(m, fn(flipped, b), atol=1e-9)
+
+
+CAR = [0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.3]
+
+
+def _shift(box, dx=0.0, dy=0.0, dz=0.0, dyaw=0.0, **size):
+    out = list(box)
+    out[0] += dx
+    out[1] += dy
+    out[2] += dz
+    out[6] += dyaw
+    for k, v in size.items():
+        out[{"l": 3, "w": 4, "h": 5}[k]] = v
+    return out
+
+
+CASES = [
+    # id, a, b, bev_iou, iou_3d, bev_giou, giou_3d
+    ("identical", CAR, CAR, 1.0, 1.0, 1.0, 1.0),
+    ("rotated by 180 degrees", CAR, _shift(CAR, dyaw=np.pi), 1.0, 1.0, 1.0, 1.0),
+    ("rotated by -180 degrees", CAR, _shift(CAR, dyaw=-np.pi), 1.0, 1.0, 1.0, 1.0),
+    ("half overlap along x",
+     [0, 0, 0, 4, 2, 1, 0], [2, 0, 0, 4, 2, 1, 0], 1 / 3, 1 / 3, 1 / 3, 1 / 3),
+    ("shared edge, no overlap",
+     [0, 0, 0, 2, 2, 1, 0], [2, 0, 0, 2, 2, 1, 0], 0.0, 0.0, 0.0, 0.0),
+    ("far apart",
+     [0, 0, 0, 2, 2, 1, 0], [10, 0, 0, 2, 2, 1, 0], 0.0, 0.0, 8 / 24 - 1, 8 / 24 - 1),
+    ("nested", [0, 0, 0, 4, 4, 2, 0], [0, 0, 0, 2, 2, 1, 0.7], 0.25, 0.125, 0.25, 0.125),
+    ("z disjoint", [0, 0, 0, 2, 2, 1, 0], [0, 0, 2, 2, 2, 1, 0], 1.0, 0.0, 1.0, -1 / 3),
+    ("half z overlap", [0, 0, 0, 2, 2, 2, 0], [0, 0, 1, 2, 2, 2, 0], 1.0, 1 / 3, 1.0, 1 / 3),
+    ("square rotated 45 degrees", [0, 0, 0, 2, 2, 1, 0], [0, 0, 0, 2, 2, 1, np.pi / 4],
+     (8 * (np.sqrt(2) - 1)) / (8 - 8 * (np.sqrt(2) - 1)),
+     (8 * (np.sqrt(2) - 1)) / (8 - 8 * (np.sqrt(2) - 1)), None, None),
+    ("zero width box", [0, 0, 0, 2, 0, 1, 0], [0, 0, 0, 2, 2, 1, 0], 0.0, 0.0, None, None),
+    ("two zero-size boxes", [0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], 0.0, 0.0, 0.0, 0.0),
+]
+
+
+@pytest.mark.parametrize(("a", "b", "bev", "iou3", "gbev", "g3"), [c[1:] for c in CASES],
+                         ids=[c[0] for c in CASES])
+def test_cases(a, b, bev, iou3, gbev, g3):
+    a = np.array([a], float)
+    b = np.array([b], float)
+    assert bev_iou(a, b)[0, 0] == pytest.approx(bev, abs=1e-12)
+    assert iou_3d(a, b)[0, 0] == pytest.approx(iou3, abs=1e-12)
+    if gbev is not None:
+        assert bev_giou(a, b)[0, 0] == pytest.approx(gbev, abs=1e-12)
+        assert giou_3d(a, b)[0, 0] == pytest.approx(g3, abs=1e-12)
+    for fn in (bev_iou, iou_3d, bev_giou, giou_3d):
+        assert np.isfinite(fn(a, b)).all()
+
+
+@pytest.mark.parametrize(("n", "m"), [(0, 0), (0, 3), (3, 0)], ids=["both empty", "a empty",
+                                                                     "b empty"])
+def test_empty_inputs(n, m):
+    a = np.zeros((n, 7))
+    b = np.ones((m, 7))
+    for fn in (bev_iou, iou_3d, bev_giou, giou_3d, bev_intersection):
+        assert fn(a, b).shape == (n, m)
+
+
+def test_prefilter_matches_exhaustive():
+    rng = np.random.default_rng(3)
+    n = 300
+    a = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.normal(0, 0.3, n),
+                         rng.uniform(0.5, 6, n), rng.uniform(0.5, 3, n), rng.uniform(1, 2, n),
+                         rng.uniform(-4, 4, n)])
+    b = a + np.column_stack([rng.normal(0, 0.8, (n, 2)), np.zeros((n, 4)), rng.normal(0, 0.3, n)])
+    got = bev_intersection(a, b)
+    assert (got > 0).sum() >= n // 2  # the prefilter keeps true overlaps
+    pa = [_poly(x) for x in a]
+    pb = [_poly(x) for x in b]
+    for i in range(0, n, 7):
+        for j in range(n):
+            assert got[i, j] == pytest.approx(pa[i].intersection(pb[j]).area, abs=1e-9)

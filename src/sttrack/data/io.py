@@ -281,13 +281,18 @@ def to_arrow(kind: TableKind, segment: str, table: BoxTable) -> pa.Table:
         cols["num_lidar_points"] = pa.array(table.num_lidar_points.astype(np.int32), pa.int32())
         cols["difficulty"] = pa.array(table.difficulty.astype(np.int8), pa.int8())
     if kind is TableKind.DETECTIONS:
-        feats = np.zeros((n, 0), np.float32) if table.features is None else table.features
-        flat = pa.array(np.ascontiguousarray(feats, dtype=np.float32).reshape(-1), pa.float32())
-        arr = pa.FixedSizeListArray.from_arrays(flat, feature_dim)
-        valid = table.feature_valid
-        if feature_dim == 0 or not valid.all():
-            arr = pa.FixedSizeListArray.from_arrays(flat, feature_dim, mask=pa.array(~valid))
-        cols["features"] = arr.cast(features_type(feature_dim))
+        if feature_dim == 0:
+            # No embeddings (e.g. WOD prediction files): an all-null size-0 list column.
+            # pyarrow rejects FixedSizeListArray.from_arrays(..., 0), so build the nulls directly.
+            cols["features"] = pa.nulls(n, features_type(0))
+        else:
+            feats = table.features
+            flat = pa.array(np.ascontiguousarray(feats, dtype=np.float32).reshape(-1), pa.float32())
+            arr = pa.FixedSizeListArray.from_arrays(flat, feature_dim)
+            valid = table.feature_valid
+            if not valid.all():
+                arr = pa.FixedSizeListArray.from_arrays(flat, feature_dim, mask=pa.array(~valid))
+            cols["features"] = arr.cast(features_type(feature_dim))
     arrays = [cols[f.name] for f in schema]
     out = pa.Table.from_arrays(arrays, schema=schema)
     for name, values in sorted(table.extra.items()):

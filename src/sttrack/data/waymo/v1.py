@@ -1,0 +1,261 @@
+"""Waymo v1 ``Objects`` binaries (prediction files, tracking submissions) in and out.
+
+An ``Objects`` file is one serialized ``waymo.open_dataset.Objects`` message (``wod_v1.proto``):
+a repeated ``Object`` holding a ``Label`` (box, metadata, type, id), a score, the segment's
+``context_name`` and the frame's ``frame_timestamp_micros``. Conventions are those of our tables
+(DESIGN §3): vehicle frame, metres, radians; the only trap is that ``Label.Box`` numbers ``width``
+(field 4) before ``length`` (field 5), and our ``(N, 7)`` boxes hold length before width.
+
+Fields are optional (proto2): a ``Metadata`` speed or acceleration component that is not set
+reads as null (NaN), and a null one in our tables is not written.
+
+Parsing goes through the ``protobuf`` package; the per-object field access is a Python loop
+(about 1 µs per field on this machine, a few seconds per million objects), which protobuf's API
+does not let us vectorise.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from google.protobuf.message import DecodeError
+
+from sttrack.data.io import BoxTable
+from sttrack.data.schema import TableKind
+from sttrack.data.waymo import proto
+from sttrack.errors import InputError
+from sttrack.geometry.transforms import wrap_angle
+from sttrack.types import ObjectType
+
+_VALID_TYPES = np.array([t.value for t in ObjectType])
+# Our box column order, as Label.Box field names.
+_BOX_FIELDS = ("center_x", "center_y", "center_z", "length", "width", "height", "heading")
+_MOTION_FIELDS = ("speed_x", "speed_y", "accel_x", "accel_y")
+
+
+def _read_varint(data: bytes, pos: int) -> tuple[int, int]:
+    """Decodes a base-128 varint at ``pos``; returns (value, next position)."""
+    value = shift = 0
+    while True:
+        if pos >= len(data) or shift > 63:
+            raise IndexError
+        byte = data[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            return value, pos
+
+
+def _locate_corruption(data: bytes) -> str:
+    """Explains where a file that protobuf could not parse goes wrong (top-level scan)."""
+    pos = index = 0
+    while pos < len(data):
+        start = pos
+        try:
+            tag, pos = _read_varint(data, pos)
+            field, wire = tag >> 3, tag & 7
+            if wire == 2:
+                size, pos = _read_varint(data, pos)
+                if pos + size > len(data):
+                    return (f"truncated: object {index} at byte {start} needs {size} bytes, only "
+                            f"{len(data) - pos} left (the file is cut off)")
+                if field == 1:
+                    try:
+                        proto.Object.FromString(data[pos:pos + size])
+                    except DecodeError:
+                        return f"corrupt: object {index} at byte {start} is not a valid Object"
+                    index += 1
+                pos += size
+            elif wire == 0:
+                _, pos = _read_varint(data, pos)
+            elif wire in (1, 5):
+                pos += 8 if wire == 1 else 4
+            else:
+                return f"corrupt at byte {start}: invalid wire type {wire} (not an Objects file?)"
+        except IndexError:
+            return f"truncated at byte {start} (the file is cut off)"
+    if pos > len(data):
+        return "truncated (the file is cut off)"
+    return "not a valid Waymo v1 Objects protobuf"
+
+
+def _parse(path: Path) -> list:
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError("file not found", path=path) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, expected a Waymo v1 Objects .bin file", path=path) from None
+    try:
+        message = proto.Objects.FromString(data)
+    except DecodeError:
+        raise InputError(_locate_corruption(data), path=path) from None
+    if data and not len(message.objects):
+        raise InputError("holds no Object (not a Waymo v1 Objects file?)", path=path)
+    return list(message.objects)
+
+
+def _bad(mask: np.ndarray) -> int | None:
+    return int(np.flatnonzero(mask)[0]) if mask.any() else None
+
+
+def read_objects(path: str | Path, return_rows: bool = False) -> Any:
+    """Reads a v1 ``Objects`` binary as detections tables, one per ``context_name``.
+
+    Args:
+        path: the ``.bin`` file.
+        return_rows: also return, per segment, the (R,) index in the file of each table row.
+
+    Returns:
+        Detections per segment name (sorted by name), rows sorted by timestamp, file order kept
+        within a frame; no appearance features; speed/acceleration from ``Label.metadata`` where
+        set, else NaN (null). With ``return_rows``, the pair (detections, row indices).
+
+    Raises:
+        InputError: an unreadable, truncated or corrupt file, or an object with an empty
+            ``context_name``, no box, a non-finite or non-positive box value, an unknown type or
+            a score outside [0, 1]; names the file, the field and the object's index.
+    """
+    path = Path(path)
+    objects = _parse(path)
+    n = len(objects)
+    labels = [o.object for o in objects]
+    box_msgs = [label.box for label in labels]
+    meta_msgs = [label.metadata for label in labels]
+    contexts = np.array([o.context_name for o in objects], dtype=object)
+    ts = np.fromiter((o.frame_timestamp_micros for o in objects), np.int64, n)
+    scores = np.fromiter((o.score for o in objects), np.float32, n)
+    types = np.fromiter((label.type for label in labels), np.int64, n)
+    has = {
+        "context_name": np.fromiter((o.HasField("context_name") for o in objects), bool, n),
+        "frame_timestamp_micros": np.fromiter(
+            (o.HasField("frame_timestamp_micros") for o in objects), bool, n),
+        "score": np.fromiter((o.HasField("score") for o in objects), bool, n),
+        "object.box": np.fromiter((label.HasField("box") for label in labels), bool, n),
+    }
+    for name, present in has.items():
+        if (r := _bad(~present)) is not None:
+            raise InputError("not set", path=path, column=name, row=r)
+    boxes = np.array([[getattr(b, f) for f in _BOX_FIELDS] for b in box_msgs],
+                     dtype=np.float64).reshape(n, 7)
+    motion = np.array(
+        [[getattr(m, f) if m.HasField(f) else np.nan for f in _MOTION_FIELDS] for m in meta_msgs],
+        dtype=np.float64).reshape(n, 4)
+
+    if (r := _bad(contexts == "")) is not None:
+        raise InputError("empty context_name", path=path, column="context_name", row=r)
+    bad_name = np.array([("/" in c) or ("\\" in c) or c.startswith(".") for c in contexts], bool)
+    if (r := _bad(bad_name)) is not None:
+        raise InputError(f"context_name {contexts[r]!r} cannot be a segment file name", path=path,
+                         column="context_name", row=r)
+    for j, f in enumerate(_BOX_FIELDS):
+        if (r := _bad(~np.isfinite(boxes[:, j]))) is not None:
+            raise InputError(f"non-finite value {boxes[r, j]}", path=path,
+                             column=f"object.box.{f}", row=r)
+        if 3 <= j <= 5 and (r := _bad(boxes[:, j] <= 0)) is not None:
+            raise InputError(f"non-positive size {boxes[r, j]}", path=path,
+                             column=f"object.box.{f}", row=r)
+    for j, f in enumerate(_MOTION_FIELDS):
+        if (r := _bad(np.isinf(motion[:, j]))) is not None:
+            raise InputError(f"infinite value {motion[r, j]}", path=path,
+                             column=f"object.metadata.{f}", row=r)
+    if (r := _bad(~np.isin(types, _VALID_TYPES))) is not None:
+        raise InputError(f"unknown object type {types[r]} (Waymo enum: 0 unknown, 1 vehicle, "
+                         "2 pedestrian, 3 sign, 4 cyclist)", path=path, column="object.type", row=r)
+    if (r := _bad(~((scores >= 0) & (scores <= 1)))) is not None:
+        raise InputError(f"score {scores[r]} outside [0, 1]", path=path, column="score", row=r)
+    boxes[:, 6] = wrap_angle(boxes[:, 6])
+
+    out: dict[str, BoxTable] = {}
+    object_rows: dict[str, np.ndarray] = {}
+    for name in sorted(set(contexts.tolist())):
+        rows = np.flatnonzero(contexts == name)
+        rows = rows[np.argsort(ts[rows], kind="stable")]
+        out[name] = BoxTable.from_columns(
+            TableKind.DETECTIONS, ts[rows], boxes[rows], types[rows],
+            speed=motion[rows, :2], accel=motion[rows, 2:], scores=scores[rows],
+        )
+        object_rows[name] = rows
+    if return_rows:
+        return out, object_rows
+    return out
+
+
+def encode_objects(segment: str, tracks: BoxTable) -> bytes:
+    """Serializes one segment's tracks as ``Objects`` bytes (deterministic).
+
+    Args:
+        segment: the ``context_name``.
+        tracks: rows of a tracks table (or a detections table: ids are then empty).
+
+    Returns:
+        The bytes; concatenating the bytes of several segments is again a valid ``Objects``
+        message (a repeated field's entries may be split across concatenated messages).
+    """
+    message = proto.Objects()
+    n = len(tracks)
+    ids = [""] * n if tracks.object_ids is None else [str(i) for i in tracks.object_ids]
+    scores = (np.ones(n, np.float32) if tracks.scores is None else tracks.scores).tolist()
+    boxes = tracks.boxes.tolist()
+    motion = np.concatenate([tracks.speed, tracks.accel], axis=1)
+    finite = np.isfinite(motion)
+    motion_rows = motion.tolist()
+    finite_rows = finite.tolist()
+    any_motion = finite.any(axis=1).tolist()
+    types = tracks.types.tolist()
+    ts = tracks.timestamps_micros.tolist()
+    for i in range(n):
+        obj = message.objects.add()
+        label = obj.object
+        box = label.box
+        x, y, z, length, width, height, heading = boxes[i]
+        box.center_x, box.center_y, box.center_z = x, y, z
+        box.width, box.length, box.height, box.heading = width, length, height, heading
+        if any_motion[i]:
+            meta = label.metadata
+            for f, value, ok in zip(_MOTION_FIELDS, motion_rows[i], finite_rows[i], strict=True):
+                if ok:
+                    setattr(meta, f, value)
+        label.type = types[i]
+        label.id = ids[i]
+        obj.score = scores[i]
+        obj.context_name = segment
+        obj.frame_timestamp_micros = ts[i]
+    return bytes(message.SerializeToString(deterministic=True))
+
+
+def write_objects(path: str | Path, tables: Mapping[str, BoxTable] | Iterable[tuple[str, BoxTable]],
+                  ) -> int:
+    """Writes tracks of several segments as one ``Objects`` binary, atomically.
+
+    Segments are written in the iteration order of ``tables`` (a mapping: sorted by name), rows
+    in table order, so the same tracks give the same bytes.
+
+    Args:
+        path: the ``.bin`` file to write (replaced if it exists).
+        tables: tracks per segment name.
+
+    Returns:
+        The number of objects written.
+    """
+    path = Path(path)
+    items = sorted(tables.items()) if isinstance(tables, Mapping) else list(tables)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    count = 0
+    try:
+        with os.fdopen(fd, "wb") as f:
+            for segment, table in items:
+                f.write(encode_objects(segment, table))
+                count += len(table)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return count

@@ -1,0 +1,581 @@
+"""The tuned Kalman-filter tracker (``kf``): the paper's KF baseline (§IV), vectorised over tracks.
+
+Tracking runs in the world frame (:mod:`sttrack.tracking.base`), so the motion model sees
+ground-relative motion only. Every per-track quantity is a row of an array; ``step`` has no
+Python loop over tracks or detections.
+
+**Ground-plane motion** (selectable, ``motion_model``), with ``dt`` from the frames' timestamps:
+
+- ``ca`` (default) — constant acceleration, state ``s = [x, y, vx, vy, ax, ay]``,
+  ``x' = x + vx dt + ax dt²/2``, ``vx' = vx + ax dt``; white jerk of spectral density ``q``
+  (m²/s⁵), i.e. per axis ``Q = q [[dt⁵/20, dt⁴/8, dt³/6], [dt⁴/8, dt³/3, dt²/2], [dt³/6, dt²/2, dt]]``.
+- ``cv`` — constant velocity, the same state with the acceleration pinned to 0; white
+  acceleration of density ``q`` (m²/s³), ``Q = q [[dt³/3, dt²/2], [dt²/2, dt]]``.
+- ``ctra`` — constant turn rate and acceleration, extended KF on ``[x, y, θ, v, ω, a]``
+  (θ the direction of motion), midpoint integration
+  ``x' = x + (v dt + a dt²/2) cos(θ + ω dt/2)``; white jerk ``q`` on ``(v, a)`` and white yaw
+  acceleration ``q_yaw`` on ``(θ, ω)``. The box heading is measured as θ (180°-flip corrected).
+  Velocity and acceleration are written as ``v (cos θ, sin θ)`` and
+  ``a (cos θ, sin θ) + v ω (-sin θ, cos θ)``.
+
+The measurement is the detection centre (and for ``ctra`` its heading) with per-class noise
+``r_pos`` (m) / ``r_yaw`` (rad). New tracks start at the detection with zero velocity and
+acceleration (paper §III-D). ``z``, the box size and the box heading are smoothed separately
+(exponential averages; the heading after 180° flip correction: a detection heading more than 90°
+from the track's is turned by 180° before averaging; once a track moves faster than
+``align_speed`` its box heading is aligned with its velocity).
+
+**Association** (SimpleTrack): stage 1 matches detections with score ≥ ``high_score`` to every
+track, by 3D GIoU (cost ``1 - GIoU``, admissible iff ``GIoU ≥ giou_min``, candidates prefiltered
+by centre distance ``max_dist``) or by squared Mahalanobis distance of the centre
+(admissible iff ``d² ≤ mahalanobis_max``), per class; stage 2 matches the remaining tracks to
+detections with ``low_score ≤ score < high_score``. Only stage-1 detections start tracks.
+All per-class numbers live in TOML (``src/sttrack/configs/kf.toml``, section ``[kf]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import sys
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib  # type: ignore[no-redef]
+
+from sttrack.data.io import BoxTable, Frame
+from sttrack.errors import InputError
+from sttrack.geometry.transforms import wrap_angle
+from sttrack.tracking.association import assign, giou_cost, mahalanobis_cost
+from sttrack.tracking.base import WorldDetections, check_frame_order, detections_in_world, tracks_table
+from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
+from sttrack.types import FloatArray, FrozenConfig, ObjectType
+
+
+class MotionModel(enum.Enum):
+    """Ground-plane motion model of the KF."""
+
+    CA = "ca"
+    CV = "cv"
+    CTRA = "ctra"
+
+
+class AssociationMetric(enum.Enum):
+    """Track-detection affinity used by the KF's association."""
+
+    GIOU = "giou"
+    MAHALANOBIS = "mahalanobis"
+
+
+@dataclasses.dataclass(frozen=True)
+class ClassParams(FrozenConfig):
+    """Per-class filter and association numbers.
+
+    Attributes:
+        q: spectral density of the white noise driving the motion model (jerk for ``ca`` and
+            ``ctra``, m²/s⁵; acceleration for ``cv``, m²/s³).
+        q_yaw: spectral density of the yaw acceleration (``ctra``), rad²/s³.
+        r_pos: std of a detection centre, m.
+        r_yaw: std of a detection heading (``ctra``), rad.
+        p0_vel: initial velocity std, m/s.
+        p0_acc: initial acceleration std, m/s².
+        p0_omega: initial turn-rate std (``ctra``), rad/s.
+        giou_min: minimum 3D GIoU of an admissible pair.
+        max_dist: centre-distance prefilter for GIoU, m.
+        mahalanobis_max: maximum squared Mahalanobis distance of an admissible pair.
+        smooth_size: weight of a new detection in the z and size averages.
+        smooth_yaw: weight of a new detection in the box-heading average.
+        align_speed: above this speed (m/s) the box heading follows the velocity direction.
+    """
+
+    q: float = 1.0
+    q_yaw: float = 0.1
+    r_pos: float = 0.3
+    r_yaw: float = 0.3
+    p0_vel: float = 10.0
+    p0_acc: float = 3.0
+    p0_omega: float = 0.5
+    giou_min: float = -0.5
+    max_dist: float = 6.0
+    mahalanobis_max: float = 11.0
+    smooth_size: float = 0.3
+    smooth_yaw: float = 0.5
+    align_speed: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("q", "q_yaw", "r_pos", "r_yaw", "p0_vel", "p0_acc", "p0_omega", "max_dist"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0")
+        for name in ("smooth_size", "smooth_yaw"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1]")
+
+
+@dataclasses.dataclass(frozen=True)
+class KalmanConfig(FrozenConfig):
+    """Configuration of the ``kf`` tracker (TOML section ``[kf]``).
+
+    Attributes:
+        motion_model: ``ca``, ``cv`` or ``ctra``.
+        association: ``giou`` or ``mahalanobis``.
+        high_score: detections at or above it take part in stage 1 (and may start tracks).
+        low_score: detections below it are ignored; ``[low, high)`` go to stage 2.
+        two_stage: whether stage 2 runs.
+        lifecycle: birth, confirmation and death rules.
+        vehicle: vehicle numbers.
+        pedestrian: pedestrian numbers.
+        cyclist: cyclist numbers.
+    """
+
+    motion_model: MotionModel = MotionModel.CA
+    association: AssociationMetric = AssociationMetric.GIOU
+    high_score: float = 0.5
+    low_score: float = 0.1
+    two_stage: bool = True
+    lifecycle: LifecycleConfig = dataclasses.field(default_factory=LifecycleConfig)
+    vehicle: ClassParams = dataclasses.field(default_factory=ClassParams)
+    pedestrian: ClassParams = dataclasses.field(
+        default_factory=lambda: ClassParams(q=2.0, r_pos=0.15, p0_vel=2.0, p0_acc=1.0,
+                                            max_dist=3.0, giou_min=-0.7, align_speed=1e3))
+    cyclist: ClassParams = dataclasses.field(
+        default_factory=lambda: ClassParams(q=2.0, r_pos=0.2, p0_vel=5.0, p0_acc=2.0,
+                                            max_dist=4.0, giou_min=-0.7))
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.low_score <= self.high_score <= 1.0:
+            raise ValueError("need 0 <= low_score <= high_score <= 1")
+
+
+def packaged_config_path() -> Path:
+    """The shipped, tuned config file (``sttrack/configs/kf.toml``)."""
+    return Path(str(resources.files("sttrack") / "configs" / "kf.toml"))
+
+
+def load_section(path: Path | None, section: str) -> dict[str, Any]:
+    """Reads one tracker's table from a TOML file (``[section]``, or the whole file if absent).
+
+    Args:
+        path: the file (default: the shipped ``kf.toml``).
+        section: table name, e.g. ``kf`` or ``state-head``.
+
+    Returns:
+        The table as a dict.
+    """
+    path = packaged_config_path() if path is None else Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError("config file not found", path=path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML: {exc}", path=path) from None
+    if section in data and isinstance(data[section], dict):
+        return data[section]  # type: ignore[no-any-return]
+    others = {"kf", "state-head", "stt"} & set(data)
+    if others:
+        raise InputError(f"config has no [{section}] table (it has {sorted(others)})", path=path)
+    return data
+
+
+_CLASS_KEYS = ("vehicle", "pedestrian", "cyclist")
+
+
+def class_table(config: Any, field: str) -> FloatArray:
+    """Per-type lookup of one per-class number (types 0..4; unknown / sign get vehicle's).
+
+    Args:
+        config: a config with ``vehicle``, ``pedestrian``, ``cyclist`` :class:`ClassParams`.
+        field: the :class:`ClassParams` field.
+
+    Returns:
+        (5,) values indexed by :class:`~sttrack.types.ObjectType`.
+    """
+    out = np.full(5, getattr(config.vehicle, field), np.float64)
+    out[ObjectType.PEDESTRIAN] = getattr(config.pedestrian, field)
+    out[ObjectType.CYCLIST] = getattr(config.cyclist, field)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Batched filter algebra (M tracks)
+
+
+def _q_blocks(dt: float, order: int) -> FloatArray:
+    """Per-axis white-noise covariance of an integrator chain of ``order`` states (2 or 3)."""
+    if order == 3:
+        return np.array([[dt**5 / 20, dt**4 / 8, dt**3 / 6],
+                         [dt**4 / 8, dt**3 / 3, dt**2 / 2],
+                         [dt**3 / 6, dt**2 / 2, dt]])
+    return np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+
+
+def linear_transition(dt: float, model: MotionModel) -> tuple[FloatArray, FloatArray]:
+    """State transition and unit process noise of the CA / CV models.
+
+    Args:
+        dt: time step, s.
+        model: ``CA`` or ``CV``.
+
+    Returns:
+        (6, 6) ``F`` and (6, 6) ``Q`` for ``q = 1`` on state ``[x, y, vx, vy, ax, ay]``.
+    """
+    f = np.eye(6)
+    f[0, 2] = f[1, 3] = dt
+    q = np.zeros((6, 6))
+    if model is MotionModel.CA:
+        f[0, 4] = f[1, 5] = 0.5 * dt * dt
+        f[2, 4] = f[3, 5] = dt
+        blk = _q_blocks(dt, 3)
+        for axis in (0, 1):
+            idx = np.array([axis, axis + 2, axis + 4])
+            q[np.ix_(idx, idx)] = blk
+    else:
+        f[4, 4] = f[5, 5] = 0.0
+        blk = _q_blocks(dt, 2)
+        for axis in (0, 1):
+            idx = np.array([axis, axis + 2])
+            q[np.ix_(idx, idx)] = blk
+    return f, q
+
+
+def ctra_predict(
+    state: FloatArray, cov: FloatArray, dt: float, q: FloatArray, q_yaw: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """EKF prediction of the CTRA model.
+
+    Args:
+        state: (M, 6) ``[x, y, θ, v, ω, a]``.
+        cov: (M, 6, 6) covariances.
+        dt: time step, s.
+        q: (M,) jerk densities.
+        q_yaw: (M,) yaw-acceleration densities.
+
+    Returns:
+        Predicted (M, 6) states and (M, 6, 6) covariances.
+    """
+    x, y, th, v, om, a = state.T
+    thm = th + 0.5 * om * dt
+    d = v * dt + 0.5 * a * dt * dt
+    c, s = np.cos(thm), np.sin(thm)
+    new = np.stack([x + d * c, y + d * s, wrap_angle(th + om * dt), v + a * dt, om, a], axis=1)
+    m = len(state)
+    jac = np.broadcast_to(np.eye(6), (m, 6, 6)).copy()
+    jac[:, 0, 2], jac[:, 0, 3], jac[:, 0, 4], jac[:, 0, 5] = -d * s, dt * c, -d * s * dt / 2, c * dt**2 / 2
+    jac[:, 1, 2], jac[:, 1, 3], jac[:, 1, 4], jac[:, 1, 5] = d * c, dt * s, d * c * dt / 2, s * dt**2 / 2
+    jac[:, 2, 4] = dt
+    jac[:, 3, 5] = dt
+    blk = _q_blocks(dt, 2)
+    qm = np.zeros((m, 6, 6))
+    for (i, j), (bi, bj) in (((3, 3), (0, 0)), ((3, 5), (0, 1)), ((5, 3), (1, 0)), ((5, 5), (1, 1))):
+        qm[:, i, j] = q * blk[bi, bj]  # speed / acceleration chain driven by jerk
+        qm[:, i - 1, j - 1] = q_yaw * blk[bi, bj]  # heading / turn-rate chain
+    # Position noise from the jerk acting through the heading: project the speed noise.
+    pos_var = q * dt**5 / 20
+    qm[:, 0, 0] += pos_var
+    qm[:, 1, 1] += pos_var
+    cov = jac @ cov @ np.swapaxes(jac, 1, 2) + qm
+    return new, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def kalman_update(
+    state: FloatArray,
+    cov: FloatArray,
+    measured: FloatArray,
+    meas_idx: tuple[int, ...],
+    meas_var: FloatArray,
+    angle_col: int | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Batched KF update with a measurement that selects state components.
+
+    Args:
+        state: (K, S) states.
+        cov: (K, S, S) covariances.
+        measured: (K, D) measurements of ``state[:, meas_idx]``.
+        meas_idx: the D measured state components.
+        meas_var: (K, D) measurement variances (diagonal R).
+        angle_col: measurement column that is an angle (its innovation is wrapped).
+
+    Returns:
+        Updated (K, S) states and (K, S, S) covariances.
+    """
+    idx = list(meas_idx)
+    innov = measured - state[:, idx]
+    if angle_col is not None:
+        innov[:, angle_col] = wrap_angle(innov[:, angle_col])
+    ph = cov[:, :, idx]  # (K, S, D) = P H^T
+    s = ph[:, idx, :] + meas_var[:, :, None] * np.eye(len(idx))
+    gain = ph @ np.linalg.inv(s)  # (K, S, D)
+    state = state + np.einsum("ksd,kd->ks", gain, innov)
+    cov = cov - gain @ ph.transpose(0, 2, 1)
+    return state, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def flip_towards(yaw: FloatArray, reference: FloatArray) -> FloatArray:
+    """Turns headings by 180° where they are more than 90° from a reference heading.
+
+    Args:
+        yaw: (K,) headings, rad.
+        reference: (K,) reference headings, rad.
+
+    Returns:
+        (K,) headings within 90° of the reference, in [-pi, pi).
+    """
+    flip = np.abs(wrap_angle(yaw - reference)) > 0.5 * np.pi
+    return wrap_angle(np.where(flip, yaw + np.pi, yaw))
+
+
+# ---------------------------------------------------------------------------------------------
+# The tracker
+
+
+class KalmanTracker:
+    """The ``kf`` tracker (see the module docstring).
+
+    Args:
+        config: the configuration (default: the dataclass defaults; ``build`` loads the shipped,
+            tuned TOML).
+    """
+
+    name = "kf"
+
+    def __init__(self, config: KalmanConfig | None = None) -> None:
+        self.config = config or KalmanConfig()
+        c = self.config
+        self._lookup = {f: class_table(c, f) for f in (
+            "q", "q_yaw", "r_pos", "r_yaw", "p0_vel", "p0_acc", "p0_omega", "giou_min", "max_dist",
+            "mahalanobis_max", "smooth_size", "smooth_yaw", "align_speed")}
+        self.life = Lifecycle(c.lifecycle)
+        self.reset()
+
+    @classmethod
+    def build(cls, config_path: Path | None = None, checkpoint: Path | None = None) -> KalmanTracker:
+        """Registry entry point: loads ``[kf]`` from ``config_path`` (default: shipped config)."""
+        del checkpoint  # the KF has no learned weights
+        where = str(config_path or packaged_config_path())
+        return cls(KalmanConfig.from_dict(load_section(config_path, "kf"), where=where))
+
+    def reset(self) -> None:
+        """Forgets all tracks (call between segments)."""
+        self.life.reset()
+        self.state = np.zeros((0, 6))
+        self.cov = np.zeros((0, 6, 6))
+        self.z = np.zeros(0)
+        self.size = np.zeros((0, 3))
+        self.yaw = np.zeros(0)
+        self.last_micros: int | None = None
+
+    # -- motion model -------------------------------------------------------------------------
+
+    @property
+    def _ctra(self) -> bool:
+        return self.config.motion_model is MotionModel.CTRA
+
+    def _predict(self, dt: float) -> None:
+        types = self.life.types
+        q = self._lookup["q"][types]
+        if self._ctra:
+            self.state, self.cov = ctra_predict(self.state, self.cov, dt, q,
+                                                self._lookup["q_yaw"][types])
+            return
+        f, q_unit = linear_transition(dt, self.config.motion_model)
+        self.state = self.state @ f.T
+        self.cov = f @ self.cov @ f.T + q[:, None, None] * q_unit
+
+    def _xy(self) -> FloatArray:
+        return self.state[:, :2]
+
+    def _motion(self) -> tuple[FloatArray, FloatArray]:
+        """(M, 2) world velocity and (M, 2) world acceleration of the tracks."""
+        if self._ctra:
+            th, v, om, a = self.state[:, 2], self.state[:, 3], self.state[:, 4], self.state[:, 5]
+            c, s = np.cos(th), np.sin(th)
+            speed = np.stack([v * c, v * s], axis=1)
+            accel = np.stack([a * c - v * om * s, a * s + v * om * c], axis=1)
+            return speed, accel
+        return self.state[:, 2:4], self.state[:, 4:6]
+
+    def _boxes(self) -> FloatArray:
+        return np.column_stack([self._xy(), self.z, self.size, self.yaw])
+
+    def _innovation_cov(self) -> FloatArray:
+        r = self._lookup["r_pos"][self.life.types] ** 2
+        return self.cov[:, :2, :2] + r[:, None, None] * np.eye(2)
+
+    # -- association --------------------------------------------------------------------------
+
+    def _cost(self, track_idx: np.ndarray, det: WorldDetections, det_idx: np.ndarray
+              ) -> tuple[FloatArray, FloatArray]:
+        types = self.life.types[track_idx]
+        if self.config.association is AssociationMetric.GIOU:
+            cost = giou_cost(self._boxes()[track_idx], det.boxes[det_idx], types,
+                             det.types[det_idx], self._lookup["max_dist"][types])
+            gate = (1.0 - self._lookup["giou_min"][types])[:, None]
+        else:
+            cost = mahalanobis_cost(self._innovation_cov()[track_idx], self._xy()[track_idx],
+                                    det.boxes[det_idx, :2], types, det.types[det_idx])
+            gate = self._lookup["mahalanobis_max"][types][:, None]
+        return cost, gate
+
+    def _associate(self, det: WorldDetections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Two-stage association; returns matched tracks, their detections, unmatched high dets."""
+        c = self.config
+        high = np.flatnonzero(det.scores >= c.high_score)
+        low = np.flatnonzero((det.scores >= c.low_score) & (det.scores < c.high_score))
+        all_tracks = np.arange(len(self.life))
+        cost, gate = self._cost(all_tracks, det, high)
+        a1 = assign(cost, self.life.types, det.types[high], gate)
+        tracks, dets = [a1.tracks], [high[a1.detections]]
+        if c.two_stage and len(low) and len(a1.unmatched_tracks):
+            rest = a1.unmatched_tracks
+            cost2, gate2 = self._cost(rest, det, low)
+            a2 = assign(cost2, self.life.types[rest], det.types[low], gate2)
+            tracks.append(rest[a2.tracks])
+            dets.append(low[a2.detections])
+        return (np.concatenate(tracks), np.concatenate(dets), high[a1.unmatched_detections])
+
+    # -- update -------------------------------------------------------------------------------
+
+    def _update(self, ti: np.ndarray, det: WorldDetections, di: np.ndarray) -> None:
+        if len(ti) == 0:
+            return
+        types = self.life.types[ti]
+        boxes = det.boxes[di]
+        r_pos2 = self._lookup["r_pos"][types] ** 2
+        if self._ctra:
+            meas_yaw = flip_towards(boxes[:, 6], self.state[ti, 2])
+            meas = np.column_stack([boxes[:, :2], meas_yaw])
+            var = np.column_stack([r_pos2, r_pos2, self._lookup["r_yaw"][types] ** 2])
+            st, cv = kalman_update(self.state[ti], self.cov[ti], meas, (0, 1, 2), var, angle_col=2)
+            st[:, 2] = wrap_angle(st[:, 2])
+        else:
+            var = np.column_stack([r_pos2, r_pos2])
+            st, cv = kalman_update(self.state[ti], self.cov[ti], boxes[:, :2], (0, 1), var)
+        self.state[ti], self.cov[ti] = st, cv
+        w = self._lookup["smooth_size"][types]
+        self.z[ti] += w * (boxes[:, 2] - self.z[ti])
+        self.size[ti] += w[:, None] * (boxes[:, 3:6] - self.size[ti])
+        yaw_det = flip_towards(boxes[:, 6], self.yaw[ti])
+        wy = self._lookup["smooth_yaw"][types]
+        self.yaw[ti] = wrap_angle(self.yaw[ti] + wy * wrap_angle(yaw_det - self.yaw[ti]))
+
+    def _align_heading(self) -> None:
+        speed, _ = self._motion()
+        fast = np.hypot(speed[:, 0], speed[:, 1]) > self._lookup["align_speed"][self.life.types]
+        if fast.any():
+            course = np.arctan2(speed[fast, 1], speed[fast, 0])
+            self.yaw[fast] = flip_towards(self.yaw[fast], course)
+
+    def _birth(self, det: WorldDetections, di: np.ndarray) -> np.ndarray:
+        """Starts tracks from the unmatched detections ``di`` that pass the birth score.
+
+        Returns:
+            The detections that started tracks (appended in this order).
+        """
+        di = di[self.life.birth_mask(det.scores[di])]
+        if len(di) == 0:
+            return di
+        self.life.birth(det.types[di], det.scores[di])
+        types = det.types[di]
+        boxes = det.boxes[di]
+        b = len(di)
+        state = np.zeros((b, 6))
+        state[:, :2] = boxes[:, :2]
+        cov = np.zeros((b, 6, 6))
+        r2 = self._lookup["r_pos"][types] ** 2
+        cov[:, 0, 0] = cov[:, 1, 1] = r2
+        if self._ctra:
+            state[:, 2] = boxes[:, 6]
+            cov[:, 2, 2] = self._lookup["r_yaw"][types] ** 2
+            cov[:, 3, 3] = self._lookup["p0_vel"][types] ** 2
+            cov[:, 4, 4] = self._lookup["p0_omega"][types] ** 2
+            cov[:, 5, 5] = self._lookup["p0_acc"][types] ** 2
+        else:
+            cov[:, 2, 2] = cov[:, 3, 3] = self._lookup["p0_vel"][types] ** 2
+            if self.config.motion_model is MotionModel.CA:
+                cov[:, 4, 4] = cov[:, 5, 5] = self._lookup["p0_acc"][types] ** 2
+        self.state = np.concatenate([self.state, state])
+        self.cov = np.concatenate([self.cov, cov])
+        self.z = np.concatenate([self.z, boxes[:, 2]])
+        self.size = np.concatenate([self.size, boxes[:, 3:6]])
+        self.yaw = np.concatenate([self.yaw, boxes[:, 6]])
+        return di
+
+    def _compact(self) -> np.ndarray:
+        keep = self.life.compact()
+        self.state, self.cov = self.state[keep], self.cov[keep]
+        self.z, self.size, self.yaw = self.z[keep], self.size[keep], self.yaw[keep]
+        return keep
+
+    def _output_motion(self) -> tuple[FloatArray, FloatArray]:
+        """(M, 2) velocity and (M, 2) acceleration written for the tracks (world axes)."""
+        return self._motion()
+
+    def step(self, frame: Frame) -> BoxTable:
+        """Predicts, associates, updates, manages the life cycle, returns confirmed tracks.
+
+        Args:
+            frame: the next frame of the segment.
+
+        Returns:
+            TRACKS-kind table of the frame's confirmed tracks (vehicle frame).
+        """
+        check_frame_order(self.last_micros, frame)
+        if self.last_micros is not None and len(self.life):
+            self._predict((frame.timestamp_micros - self.last_micros) * 1e-6)
+        self.last_micros = frame.timestamp_micros
+        det = detections_in_world(frame)
+        ti, di, new = self._associate(det)
+        self._update(ti, det, di)
+        self.life.update(ti, det.scores[di])
+        self._compact()
+        self._birth(det, new)
+        self._align_heading()
+        out = np.flatnonzero(self.life.output_mask())
+        speed, accel = self._output_motion()
+        return tracks_table(frame, self.life.id_strings(out), self.life.types[out],
+                            self._boxes()[out], self.life.scores[out], speed[out], accel[out])
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(float(value))
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise TypeError(f"cannot write {value!r} as a TOML scalar")
+
+
+def to_toml(sections: dict[str, dict[str, Any]], header: str = "") -> str:
+    """Writes nested config dicts (scalars and sub-tables) as TOML text.
+
+    Args:
+        sections: top-level table name -> :meth:`FrozenConfig.to_dict` output.
+        header: comment lines put at the top (without ``#``).
+
+    Returns:
+        TOML text that :func:`load_section` reads back to the same dicts.
+    """
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
+
+    def table(name: str, data: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
+        quoted = ".".join(f'"{p}"' if "-" in p else p for p in name.split("."))
+        lines.append("")
+        lines.append(f"[{quoted}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in data.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for name, data in sections.items():
+        table(name, data)
+    return "\n".join(lines).lstrip("\n") + "\n"

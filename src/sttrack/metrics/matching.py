@@ -1,0 +1,452 @@
+"""The Waymo matching core (DESIGN §5), compiled with numba, swept over all score cutoffs at once.
+
+Per frame and per score cutoff c (a pred takes part iff its score ≥ c):
+
+1. every pair (gt, pred) of the mapping memory whose ids are both present and *can match* is kept;
+2. the remaining gts and preds are matched by the Hungarian algorithm maximising the sum of IoU
+   over the pairs that can match (pairs that cannot have weight 0 and are dropped if assigned).
+   The maximum decomposes over the connected components of the can-match graph, so each
+   component is solved alone; most are one gt and one pred and need no solver at all.
+3. Mismatches: +1 for each matched gt whose memory holds another pred, +1 more when the matched
+   pred was in memory with another gt absent from this frame (Waymo's GT eviction).
+4. Memory stores every new pair, forgets gts whose pred was taken by another gt this frame, and
+   keeps unmatched gts' pairs across gaps.
+
+"Can match" is an edge flag computed by the caller: IoU ≥ threshold for MOTA, plus the velocity and
+acceleration conditions for S-MOTA. The frames are walked once; the cutoffs are an inner loop with
+one memory per cutoff, so the 101-cutoff sweep costs one pass of compiled code.
+
+Accumulators are int64 counts, with real-valued sums in fixed point (:data:`FIXED_POINT` units),
+so sums over segments are exact and independent of the order in which shards are merged.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from sttrack.geometry.iou import intersection_area_pair
+
+FIXED_POINT = 1e9
+"""Real-valued sums (1 − IoU, state errors) are accumulated as int64 multiples of 1 / FIXED_POINT."""
+
+# Fields of the per-cutoff accumulator rows.
+F_NUM_GT, F_MATCHES, F_FP, F_MISS, F_MISMATCH, F_SUM_1M_IOU = range(6)
+F_BIN_COUNT = 6  # + speed bin (static, slow, fast)
+F_ERR_SUM = 9  # + 3 * state (position, velocity, acceleration) + speed bin
+F_LARGE = 18  # + 3 * state + speed bin
+NUM_FIELDS = 27
+
+NUM_STATES = 3
+NUM_SPEED_BINS = 3
+
+
+@numba.njit(cache=True)
+def frame_edges(gt_off: np.ndarray, gt_boxes: np.ndarray, gt_corners: np.ndarray,
+                pr_off: np.ndarray, pr_boxes: np.ndarray, pr_corners: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """All (gt, pred) pairs of each frame with 3D IoU > 0.
+
+    Args:
+        gt_off: (F + 1,) frame f holds gt rows ``[gt_off[f], gt_off[f + 1])``.
+        gt_boxes: (G, 7) boxes.
+        gt_corners: (G, 4, 2) counter-clockwise BEV corners.
+        pr_off: (F + 1,) frame offsets of the preds.
+        pr_boxes: (P, 7) boxes.
+        pr_corners: (P, 4, 2) corners.
+
+    Returns:
+        ``edge_off`` (F + 1,) frame offsets of the edges, ``edge_gt`` (E,) and ``edge_pr`` (E,)
+        rows, ``edge_iou`` (E,); within a frame edges are sorted by gt row, then pred row.
+    """
+    n_frames = len(gt_off) - 1
+    gt_r = 0.5 * np.sqrt(gt_boxes[:, 3] ** 2 + gt_boxes[:, 4] ** 2)
+    pr_r = 0.5 * np.sqrt(pr_boxes[:, 3] ** 2 + pr_boxes[:, 4] ** 2)
+    count = 0
+    for f in range(n_frames):
+        for i in range(gt_off[f], gt_off[f + 1]):
+            for j in range(pr_off[f], pr_off[f + 1]):
+                dx = gt_boxes[i, 0] - pr_boxes[j, 0]
+                dy = gt_boxes[i, 1] - pr_boxes[j, 1]
+                rr = gt_r[i] + pr_r[j]
+                if dx * dx + dy * dy <= rr * rr:
+                    count += 1
+    cand_g = np.empty(count, np.int64)
+    cand_p = np.empty(count, np.int64)
+    iou = np.empty(count)
+    edge_off = np.zeros(n_frames + 1, np.int64)
+    k = 0
+    for f in range(n_frames):
+        for i in range(gt_off[f], gt_off[f + 1]):
+            for j in range(pr_off[f], pr_off[f + 1]):
+                dx = gt_boxes[i, 0] - pr_boxes[j, 0]
+                dy = gt_boxes[i, 1] - pr_boxes[j, 1]
+                rr = gt_r[i] + pr_r[j]
+                if dx * dx + dy * dy > rr * rr:
+                    continue
+                top = min(gt_boxes[i, 2] + 0.5 * gt_boxes[i, 5], pr_boxes[j, 2] + 0.5 * pr_boxes[j, 5])
+                bottom = max(gt_boxes[i, 2] - 0.5 * gt_boxes[i, 5],
+                             pr_boxes[j, 2] - 0.5 * pr_boxes[j, 5])
+                if top <= bottom:
+                    continue
+                inter = intersection_area_pair(gt_corners[i], pr_corners[j]) * (top - bottom)
+                union = (gt_boxes[i, 3] * gt_boxes[i, 4] * gt_boxes[i, 5]
+                         + pr_boxes[j, 3] * pr_boxes[j, 4] * pr_boxes[j, 5] - inter)
+                if inter <= 0.0 or union <= 0.0:
+                    continue
+                cand_g[k] = i
+                cand_p[k] = j
+                iou[k] = min(inter / union, 1.0)
+                k += 1
+        edge_off[f + 1] = k
+    return edge_off, cand_g[:k].copy(), cand_p[:k].copy(), iou[:k].copy()
+
+
+@numba.njit(cache=True)
+def lsa_min(cost: np.ndarray) -> np.ndarray:
+    """Minimum-cost assignment of a dense (n, m) matrix with n ≤ m (shortest augmenting paths).
+
+    Returns:
+        (n,) the column assigned to each row.
+    """
+    n, m = cost.shape
+    inf = np.inf
+    u = np.zeros(n + 1)
+    v = np.zeros(m + 1)
+    p = np.zeros(m + 1, np.int64)
+    way = np.zeros(m + 1, np.int64)
+    for i in range(1, n + 1):
+        p[0] = i
+        j0 = 0
+        minv = np.full(m + 1, inf)
+        used = np.zeros(m + 1, np.bool_)
+        while True:
+            used[j0] = True
+            i0 = p[j0]
+            delta = inf
+            j1 = 0
+            for j in range(1, m + 1):
+                if not used[j]:
+                    cur = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j] = cur
+                        way[j] = j0
+                    if minv[j] < delta:
+                        delta = minv[j]
+                        j1 = j
+            for j in range(m + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while True:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+            if j0 == 0:
+                break
+    out = np.full(n, -1, np.int64)
+    for j in range(1, m + 1):
+        if p[j] != 0:
+            out[p[j] - 1] = j - 1
+    return out
+
+
+@numba.njit(cache=True)
+def max_weight_matching(weights: np.ndarray) -> np.ndarray:
+    """Assignment maximising the sum of positive weights of a dense (n, m) matrix.
+
+    Returns:
+        (n,) the column matched to each row, -1 where none (or where the weight is not positive).
+    """
+    n, m = weights.shape
+    out = np.full(n, -1, np.int64)
+    if n == 0 or m == 0:
+        return out
+    if n <= m:
+        cols = lsa_min(-weights)
+        for i in range(n):
+            if weights[i, cols[i]] > 0.0:
+                out[i] = cols[i]
+    else:
+        rows = lsa_min(-weights.T.copy())
+        for j in range(m):
+            if weights[rows[j], j] > 0.0:
+                out[rows[j]] = j
+    return out
+
+
+@numba.njit(cache=True)
+def _find(parent: np.ndarray, x: int) -> int:
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@numba.njit(cache=True)
+def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray, ew: np.ndarray,
+                        n_edges: int, match_col: np.ndarray, match_row: np.ndarray,
+                        match_edge: np.ndarray) -> None:
+    """Maximum-weight matching on a sparse bipartite graph, one connected component at a time.
+
+    Args:
+        n_rows: number of row nodes (local indices ``0..n_rows``).
+        n_cols: number of column nodes.
+        er: (≥ n_edges,) row of each edge.
+        ec: (≥ n_edges,) column of each edge.
+        ew: (≥ n_edges,) positive weight of each edge.
+        n_edges: how many edges of ``er/ec/ew`` are used.
+        match_col: (n_rows,) out: matched column per row (only rows touched by an edge written).
+        match_row: (n_cols,) out: matched row per column.
+        match_edge: (n_rows,) out: index of the matched edge per row.
+    """
+    deg_r = np.zeros(n_rows, np.int64)
+    deg_c = np.zeros(n_cols, np.int64)
+    for e in range(n_edges):
+        deg_r[er[e]] += 1
+        deg_c[ec[e]] += 1
+    parent = np.arange(n_rows + n_cols)
+    n_complex = 0
+    for e in range(n_edges):
+        if deg_r[er[e]] == 1 and deg_c[ec[e]] == 1:
+            match_col[er[e]] = ec[e]
+            match_row[ec[e]] = er[e]
+            match_edge[er[e]] = e
+        else:
+            a = _find(parent, er[e])
+            b = _find(parent, n_rows + ec[e])
+            if a != b:
+                parent[a] = b
+            n_complex += 1
+    if n_complex == 0:
+        return
+    done = np.zeros(n_rows + n_cols, np.bool_)
+    local_r = np.full(n_rows, -1, np.int64)
+    local_c = np.full(n_cols, -1, np.int64)
+    for e in range(n_edges):
+        if deg_r[er[e]] == 1 and deg_c[ec[e]] == 1:
+            continue
+        root = _find(parent, er[e])
+        if done[root]:
+            continue
+        done[root] = True
+        rows = []
+        cols = []
+        for e2 in range(e, n_edges):
+            if deg_r[er[e2]] == 1 and deg_c[ec[e2]] == 1:
+                continue
+            if _find(parent, er[e2]) != root:
+                continue
+            if local_r[er[e2]] < 0:
+                local_r[er[e2]] = len(rows)
+                rows.append(er[e2])
+            if local_c[ec[e2]] < 0:
+                local_c[ec[e2]] = len(cols)
+                cols.append(ec[e2])
+        w = np.zeros((len(rows), len(cols)))
+        eidx = np.full((len(rows), len(cols)), -1, np.int64)
+        for e2 in range(e, n_edges):
+            if deg_r[er[e2]] == 1 and deg_c[ec[e2]] == 1:
+                continue
+            if _find(parent, er[e2]) != root:
+                continue
+            a = local_r[er[e2]]
+            b = local_c[ec[e2]]
+            if ew[e2] > w[a, b]:
+                w[a, b] = ew[e2]
+                eidx[a, b] = e2
+        assign = max_weight_matching(w)
+        for a in range(len(rows)):
+            if assign[a] >= 0:
+                r = rows[a]
+                c = cols[assign[a]]
+                match_col[r] = c
+                match_row[c] = r
+                match_edge[r] = eidx[a, assign[a]]
+        for r in rows:
+            local_r[r] = -1
+        for c in cols:
+            local_c[c] = -1
+
+
+@numba.njit(cache=True)
+def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin: np.ndarray,
+          gt_in: np.ndarray, n_gt_codes: int,
+          pr_off: np.ndarray, pr_code: np.ndarray, pr_score: np.ndarray, pr_in: np.ndarray,
+          n_pr_codes: int,
+          edge_off: np.ndarray, edge_gt: np.ndarray, edge_pr: np.ndarray, edge_iou: np.ndarray,
+          edge_ok: np.ndarray, edge_err: np.ndarray, edge_large: np.ndarray,
+          cutoffs: np.ndarray) -> np.ndarray:
+    """Waymo CLEAR-MOT counts of one segment and class at every score cutoff, in one pass.
+
+    Args:
+        gt_off: (F + 1,) frame offsets of the gt rows.
+        gt_code: (G,) gt id as an integer code in ``[0, n_gt_codes)``.
+        gt_counts: (G,) whether the gt is at or below the evaluated difficulty level (an
+            unmatched gt above it is neither a miss nor counted).
+        gt_bin: (G,) MOTP_S speed bin of the gt: 0 static, 1 slow, 2 fast.
+        gt_in: (G,) whether the gt takes part (range breakdown); others are absent.
+        n_gt_codes: number of gt ids.
+        pr_off: (F + 1,) frame offsets of the pred rows (at most one row per id and frame).
+        pr_code: (P,) pred id codes in ``[0, n_pr_codes)``.
+        pr_score: (P,) scores.
+        pr_in: (P,) whether the pred takes part.
+        n_pr_codes: number of pred ids.
+        edge_off: (F + 1,) frame offsets of the edges (sorted by gt row within a frame).
+        edge_gt: (E,) gt row of each edge.
+        edge_pr: (E,) pred row.
+        edge_iou: (E,) IoU.
+        edge_ok: (E,) whether the pair can match.
+        edge_err: (E, 3) position, velocity, acceleration errors in fixed point.
+        edge_large: (E, 3) whether each error is a large error.
+        cutoffs: (K,) increasing score cutoffs.
+
+    Returns:
+        (K, NUM_FIELDS) int64 counts per cutoff (fields ``F_*``).
+    """
+    n_frames = len(gt_off) - 1
+    n_cut = len(cutoffs)
+    acc = np.zeros((n_cut, NUM_FIELDS), np.int64)
+    gt_mem = np.full((n_cut, n_gt_codes), -1, np.int64)
+    pr_mem = np.full((n_cut, n_pr_codes), -1, np.int64)
+    gt_row_of = np.full(n_gt_codes, -1, np.int64)
+    pr_row_of = np.full(n_pr_codes, -1, np.int64)
+    max_g = 1
+    max_p = 1
+    max_e = 1
+    for f in range(n_frames):
+        max_g = max(max_g, gt_off[f + 1] - gt_off[f])
+        max_p = max(max_p, pr_off[f + 1] - pr_off[f])
+        max_e = max(max_e, edge_off[f + 1] - edge_off[f])
+    first_edge = np.empty(max_g + 1, np.int64)
+    m_col = np.empty(max_g, np.int64)
+    m_row = np.empty(max_p, np.int64)
+    m_edge = np.empty(max_g, np.int64)
+    rem_r = np.empty(max_e, np.int64)
+    rem_c = np.empty(max_e, np.int64)
+    rem_w = np.empty(max_e)
+    rem_e = np.empty(max_e, np.int64)
+    loc_edge = np.empty(max_e, np.int64)
+    for f in range(n_frames):
+        g0 = gt_off[f]
+        ng = gt_off[f + 1] - g0
+        p0 = pr_off[f]
+        npr = pr_off[f + 1] - p0
+        e0 = edge_off[f]
+        ne = edge_off[f + 1] - e0
+        for i in range(ng):
+            if gt_in[g0 + i]:
+                gt_row_of[gt_code[g0 + i]] = g0 + i
+        for j in range(npr):
+            if pr_in[p0 + j]:
+                pr_row_of[pr_code[p0 + j]] = p0 + j
+        # first_edge[i]: first edge of local gt i (edges are sorted by gt row).
+        e = 0
+        for i in range(ng + 1):
+            while e < ne and edge_gt[e0 + e] - g0 < i:
+                e += 1
+            first_edge[i] = e
+        for k in range(n_cut):
+            cut = cutoffs[k]
+            for i in range(ng):
+                m_col[i] = -1
+                m_edge[i] = -1
+            for j in range(npr):
+                m_row[j] = -1
+            # 1. Keep pairs of the memory whose ids are present and can match.
+            for i in range(ng):
+                r = g0 + i
+                if not gt_in[r]:
+                    continue
+                pc = gt_mem[k, gt_code[r]]
+                if pc < 0:
+                    continue
+                prow = pr_row_of[pc]
+                if prow < 0 or pr_score[prow] < cut:
+                    continue
+                for e in range(first_edge[i], first_edge[i + 1]):
+                    if edge_pr[e0 + e] == prow and edge_ok[e0 + e]:
+                        m_col[i] = prow - p0
+                        m_row[prow - p0] = i
+                        m_edge[i] = e
+                        break
+            # 2. Hungarian on the remaining pairs that can match.
+            n_rem = 0
+            for e in range(ne):
+                ge = e0 + e
+                if not edge_ok[ge]:
+                    continue
+                i = edge_gt[ge] - g0
+                j = edge_pr[ge] - p0
+                if m_col[i] >= 0 or m_row[j] >= 0:
+                    continue
+                if not gt_in[edge_gt[ge]] or not pr_in[edge_pr[ge]] or pr_score[edge_pr[ge]] < cut:
+                    continue
+                rem_r[n_rem] = i
+                rem_c[n_rem] = j
+                rem_w[n_rem] = edge_iou[ge]
+                rem_e[n_rem] = e
+                n_rem += 1
+            if n_rem:
+                for i in range(ng):
+                    loc_edge[i] = -1
+                sparse_max_matching(ng, npr, rem_r, rem_c, rem_w, n_rem, m_col, m_row, loc_edge)
+                for i in range(ng):
+                    if loc_edge[i] >= 0 and m_edge[i] < 0:
+                        m_edge[i] = rem_e[loc_edge[i]]
+            # 3. Count, with mismatches against the memory before this frame.
+            for i in range(ng):
+                r = g0 + i
+                if not gt_in[r]:
+                    continue
+                if m_col[i] < 0:
+                    if gt_counts[r]:
+                        acc[k, F_NUM_GT] += 1
+                        acc[k, F_MISS] += 1
+                    continue
+                prow = p0 + m_col[i]
+                gc = gt_code[r]
+                pc = pr_code[prow]
+                acc[k, F_NUM_GT] += 1
+                acc[k, F_MATCHES] += 1
+                ge = e0 + m_edge[i]
+                acc[k, F_SUM_1M_IOU] += np.int64(np.round((1.0 - edge_iou[ge]) * FIXED_POINT))
+                b = gt_bin[r]
+                acc[k, F_BIN_COUNT + b] += 1
+                for s in range(NUM_STATES):
+                    acc[k, F_ERR_SUM + 3 * s + b] += edge_err[ge, s]
+                    if edge_large[ge, s]:
+                        acc[k, F_LARGE + 3 * s + b] += 1
+                if gt_mem[k, gc] >= 0 and gt_mem[k, gc] != pc:
+                    acc[k, F_MISMATCH] += 1
+                og = pr_mem[k, pc]
+                if og >= 0 and og != gc and gt_row_of[og] < 0:
+                    acc[k, F_MISMATCH] += 1
+            for j in range(npr):
+                prow = p0 + j
+                if m_row[j] < 0 and pr_in[prow] and pr_score[prow] >= cut:
+                    acc[k, F_FP] += 1
+            # 4. Update the memory.
+            for i in range(ng):
+                if m_col[i] < 0:
+                    continue
+                gc = gt_code[g0 + i]
+                pc = pr_code[p0 + m_col[i]]
+                og = pr_mem[k, pc]
+                if og >= 0 and og != gc:
+                    gt_mem[k, og] = -1
+                old = gt_mem[k, gc]
+                if old >= 0 and old != pc and pr_mem[k, old] == gc:
+                    pr_mem[k, old] = -1
+                gt_mem[k, gc] = pc
+                pr_mem[k, pc] = gc
+        for i in range(ng):
+            gt_row_of[gt_code[g0 + i]] = -1
+        for j in range(npr):
+            pr_row_of[pr_code[p0 + j]] = -1
+    return acc

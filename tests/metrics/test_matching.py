@@ -1,0 +1,112 @@
+"""One case per rule of DESIGN §5's matching, on explicit similarity matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sttrack.metrics.clear import best_cutoff_index, clear_counts, float32_cutoffs
+from sttrack.metrics.matching import max_weight_matching
+
+from .helpers import counts_of, seq_from
+
+A, B, C = "A", "B", "C"
+
+RULES = [
+    ("keep previous over a better alternative",
+     [([A], [1], {(A, 1): 0.6}), ([A], [1, 2], {(A, 1): 0.6, (A, 2): 0.95})],
+     {"matches": 2, "fp": 1, "miss": 0, "mismatch": 0}),
+    ("single id switch",
+     [([A], [1], {(A, 1): 0.9}), ([A], [2], {(A, 2): 0.9})],
+     {"matches": 2, "fp": 0, "miss": 0, "mismatch": 1}),
+    ("switch back counts again",
+     [([A], [1], {(A, 1): 0.9}), ([A], [2], {(A, 2): 0.9}), ([A], [1], {(A, 1): 0.9})],
+     {"matches": 3, "mismatch": 2}),
+    ("gt eviction counts 2",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}), ([B], [1], {(B, 1): 0.9})],
+     {"matches": 3, "fp": 0, "miss": 0, "mismatch": 2}),
+    ("no eviction when the old gt is present but unmatched",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}), ([A, B], [1], {(B, 1): 0.9})],
+     {"matches": 3, "fp": 0, "miss": 1, "mismatch": 1}),
+    ("pred taken by a new gt, no memory for it",
+     [([A], [1], {(A, 1): 0.9}), ([C], [1], {(C, 1): 0.9})],
+     {"matches": 2, "mismatch": 1}),
+    ("memory across a gap keeps the old pair",
+     [([A], [1], {(A, 1): 0.6}), ([], [1], {}), ([A], [1, 2], {(A, 1): 0.6, (A, 2): 0.9})],
+     {"matches": 2, "fp": 2, "mismatch": 0}),
+    ("memory across a gap, new pred is a switch",
+     [([A], [1], {(A, 1): 0.9}), ([A], [], {}), ([A], [2], {(A, 2): 0.9})],
+     {"matches": 2, "miss": 1, "mismatch": 1}),
+    ("memory forgets a gt whose pred was taken",
+     [([A], [1], {(A, 1): 0.9}), ([B], [1], {(B, 1): 0.9}),
+      ([A, B], [1, 2], {(A, 1): 0.9, (B, 1): 0.9, (A, 2): 0.8})],
+     # frame 1 evicts A (+1); frame 2: B keeps 1, A's pair was forgotten, so A-2 is new.
+     {"matches": 4, "mismatch": 1}),
+    ("hungarian maximises the sum of IoU",
+     [([A, B], [1, 2], {(A, 1): 0.9, (A, 2): 0.8, (B, 1): 0.8})],
+     {"matches": 2, "fp": 0, "miss": 0}),
+    ("pairs below the threshold never match",
+     [([A], [1], {(A, 1): 0.49})],
+     {"matches": 0, "fp": 1, "miss": 1}),
+    ("similarity exactly at the threshold matches",
+     [([A], [1], {(A, 1): 0.5})],
+     {"matches": 1, "fp": 0, "miss": 0}),
+    ("kept pair that can no longer match is re-matched",
+     [([A], [1], {(A, 1): 0.9}), ([A], [1, 2], {(A, 1): 0.3, (A, 2): 0.9})],
+     {"matches": 2, "fp": 1, "mismatch": 1}),
+    ("empty frames",
+     [([], [], {}), ([A], [1], {(A, 1): 0.9}), ([], [], {})],
+     {"num_gt": 1, "matches": 1, "fp": 0, "miss": 0}),
+    ("no predictions at all",
+     [([A, B], [], {}), ([A], [], {})],
+     {"num_gt": 3, "matches": 0, "fp": 0, "miss": 3, "mismatch": 0}),
+    ("swap of two pairs counts 2",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}),
+      ([A, B], [1, 2], {(A, 2): 0.9, (B, 1): 0.9})],
+     {"matches": 4, "mismatch": 2}),
+]
+
+
+@pytest.mark.parametrize(("frames", "expected"), [r[1:] for r in RULES], ids=[r[0] for r in RULES])
+def test_matching_rules(frames, expected):
+    got = counts_of(seq_from(frames))
+    for key, value in expected.items():
+        assert got[key] == value, key
+
+
+def test_cutoff_ties_pick_the_lower_cutoff():
+    # FP at score 0.3, TP at 0.6: MOTA 0 up to 0.30, 1 from 0.31 to 0.60, then 0 (a miss).
+    frames = [([A], [1, 2], {(A, 1): 0.9})]
+    seq = seq_from(frames, scores=[np.array([0.6, 0.3])])
+    cutoffs = tuple(round(i / 100, 2) for i in range(101))
+    counts = clear_counts(seq, float32_cutoffs(cutoffs), 0)[0, 0]
+    assert cutoffs[best_cutoff_index(counts)] == 0.31
+
+
+def test_score_equal_to_cutoff_is_used():
+    seq = seq_from([([A], [1], {(A, 1): 0.9})], scores=[np.array([np.float32(0.01)])])
+    assert counts_of(seq, cutoff=0.01)["matches"] == 1
+    assert counts_of(seq, cutoff=0.02)["matches"] == 0
+
+
+@pytest.mark.parametrize(("weights", "expected"), [
+    (np.array([[0.9, 0.8], [0.8, 0.0]]), [1, 0]),
+    (np.array([[0.9], [0.95], [0.1]]), [-1, 0, -1]),
+    (np.array([[0.0, 0.0]]), [-1]),
+    (np.zeros((0, 3)), []),
+], ids=["swap beats greedy", "more rows than columns", "no positive weight", "no rows"])
+def test_max_weight_matching(weights, expected):
+    assert list(max_weight_matching(weights)) == expected
+
+
+def test_max_weight_matching_agrees_with_scipy():
+    from scipy.optimize import linear_sum_assignment
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        w = rng.uniform(0, 1, (rng.integers(1, 7), rng.integers(1, 7)))
+        w[rng.uniform(size=w.shape) < 0.4] = 0.0
+        got = max_weight_matching(w)
+        r, c = linear_sum_assignment(w, maximize=True)
+        assert sum(w[i, got[i]] for i in range(len(got)) if got[i] >= 0) == pytest.approx(
+            w[r, c].sum())

@@ -1,0 +1,112 @@
+"""STT checkpoints: weights, frozen configs and training state in one file, saved atomically.
+
+A checkpoint is a ``torch.save`` dict of plain types and tensors only, so it loads with
+``torch.load(..., weights_only=True)`` (no arbitrary pickle code runs)::
+
+    {"format": "sttrack-stt", "version": 1,
+     "model_config": JSON str, "train_config": JSON str (or ""),
+     "model": state_dict, "training": {...} or absent}
+
+``training`` holds the optimizer and scheduler state, the step, and whatever the loop needs to
+resume exactly. Configs are JSON strings so that they survive the restricted unpickler unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from sttrack.errors import InputError
+from sttrack.model.modules import ModelConfig, STTModel
+
+FORMAT = "sttrack-stt"
+VERSION = 1
+
+
+def save_checkpoint(path: str | Path, model: STTModel, train_config: dict[str, Any] | None = None,
+                    training: dict[str, Any] | None = None) -> None:
+    """Writes a checkpoint atomically (temporary file in the same folder, then rename).
+
+    Args:
+        path: the checkpoint file.
+        model: the network (its config is saved with it).
+        train_config: the training config as a plain dict (saved for provenance).
+        training: optimizer / scheduler / step state for resuming; omit for a shipped model.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model_config": json.dumps(model.config.to_dict(), sort_keys=True),
+        "train_config": json.dumps(train_config or {}, sort_keys=True),
+        "model": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+    }
+    if training is not None:
+        payload["training"] = training
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Loads and checks a checkpoint file safely (``weights_only=True``).
+
+    Returns:
+        The payload dict, with ``model_config`` and ``train_config`` parsed into dicts.
+
+    Raises:
+        InputError: missing, truncated, corrupt or not an STT checkpoint (one line).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("checkpoint not found", path=path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for damaged files
+        reason = " ".join(str(exc).split())[:160]
+        raise InputError(f"not a readable STT checkpoint (truncated or corrupt: "
+                         f"{type(exc).__name__}: {reason})", path=path) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise InputError("not an STT checkpoint (no 'sttrack-stt' format marker)", path=path)
+    if payload.get("version") != VERSION:
+        raise InputError(f"checkpoint version {payload.get('version')} is not supported "
+                         f"(this sttrack reads version {VERSION})", path=path)
+    try:
+        payload["model_config"] = json.loads(payload["model_config"])
+        payload["train_config"] = json.loads(payload.get("train_config") or "{}")
+    except (KeyError, TypeError, json.JSONDecodeError):
+        raise InputError("checkpoint has no valid model config", path=path) from None
+    return payload  # type: ignore[no-any-return]
+
+
+def load_model(path: str | Path) -> tuple[STTModel, dict[str, Any]]:
+    """Builds the network of a checkpoint, in eval mode.
+
+    Returns:
+        The model and the checkpoint payload (see :func:`read_checkpoint`).
+
+    Raises:
+        InputError: a bad file, or weights that do not fit the saved config.
+    """
+    payload = read_checkpoint(path)
+    config = ModelConfig.from_dict(payload["model_config"], where=str(path))
+    model = STTModel(config)
+    try:
+        model.load_state_dict(payload["model"])
+    except (RuntimeError, KeyError, TypeError) as exc:
+        reason = " ".join(str(exc).split())[:160]
+        raise InputError(f"checkpoint weights do not fit its model config: {reason}",
+                         path=path) from None
+    model.eval()
+    return model, payload

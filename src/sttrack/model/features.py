@@ -1,0 +1,218 @@
+"""The one detection-feature function of STT, shared by training and inference (paper §III-B).
+
+Every detection a track sees — its history and its context detections at t — is described in the
+track's **reference frame**: the origin is the world position of the track's most recent
+associated detection and the axes are those of the ego vehicle frame at the query time ``tau``
+(the time the track query describes). With detections given in the world frame (through the poses)
+positions, headings and motion vectors of one track's whole history live in one consistent frame,
+and subtracting the origin makes the features invariant to translation: the model never sees where
+in the world, or where around the ego, a track is.
+
+For a detection the feature vector (``C = BASE_DIM + F`` columns, float32) holds:
+
+====== =====================================================================
+column content
+====== =====================================================================
+0-2    position relative to the origin, rotated into the frame, / ``POS_SCALE_M``
+3-5    log length, width, height
+6-7    sin, cos of the heading in the frame
+8-9    detector velocity in the frame / ``VEL_SCALE_MPS`` (0 where absent)
+10-11  detector acceleration in the frame / ``ACC_SCALE_MPS2`` (0 where absent)
+12     motion present flag (1 where the detector gave velocity)
+13     time offset ``t_det - tau`` in seconds (<= 0 for history, > 0 for context)
+14     detector score
+15-19  one-hot object type (Waymo enum 0..4)
+20     appearance present flag
+21..   appearance embedding (0 where absent)
+====== =====================================================================
+
+Detections without appearance embeddings (Waymo prediction files carry none) or without detector
+motion get zeros and a 0 flag; training drops both at random (:func:`drop_optional`) so one model
+serves data with and without them.
+
+States ``[x, y, vx, vy, ax, ay]`` are expressed in the same reference frame (position relative to
+the origin); :func:`states_to_reference` and :func:`states_to_world` convert them.
+
+This module is numpy only; torch conversions live in :mod:`sttrack.model.modules`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sttrack.types import Float32Array, FloatArray
+
+POS_SCALE_M = 10.0
+VEL_SCALE_MPS = 10.0
+ACC_SCALE_MPS2 = 5.0
+NUM_TYPES = 5
+
+COL_POS = slice(0, 3)
+COL_MOTION = slice(8, 12)
+COL_MOTION_FLAG = 12
+COL_DT = 13
+COL_APPEARANCE_FLAG = 20
+BASE_DIM = 21
+"""Number of feature columns before the appearance embedding."""
+
+WORLD_DIM = 13
+"""Columns of a world-frame detection record (see :func:`world_records`)."""
+
+
+def feature_dim(appearance_dim: int) -> int:
+    """Number of feature columns for embeddings of size ``appearance_dim``."""
+    return BASE_DIM + int(appearance_dim)
+
+
+def world_records(
+    boxes_world: FloatArray,
+    speed_world: FloatArray,
+    accel_world: FloatArray,
+    types: np.ndarray,
+    scores: np.ndarray,
+) -> FloatArray:
+    """Packs world-frame detections into the (N, 13) record the feature function reads.
+
+    Args:
+        boxes_world: (N, 7) boxes in the world frame (heading = world yaw).
+        speed_world: (N, 2) detector velocity along world axes; NaN where null.
+        accel_world: (N, 2) detector acceleration along world axes; NaN where null.
+        types: (N,) object types.
+        scores: (N,) detector scores.
+
+    Returns:
+        (N, 13) float64: 7 box columns, speed (2), accel (2), type, score.
+    """
+    n = len(boxes_world)
+    return np.concatenate(
+        [
+            np.asarray(boxes_world, np.float64).reshape(n, 7),
+            np.asarray(speed_world, np.float64).reshape(n, 2),
+            np.asarray(accel_world, np.float64).reshape(n, 2),
+            np.asarray(types, np.float64).reshape(n, 1),
+            np.asarray(scores, np.float64).reshape(n, 1),
+        ],
+        axis=1,
+    )
+
+
+def _rotate(vec: FloatArray, cos: FloatArray, sin: FloatArray) -> FloatArray:
+    """Rotates (..., 2) vectors by the angle whose cos/sin are (...) arrays."""
+    x, y = vec[..., 0], vec[..., 1]
+    return np.stack([cos * x - sin * y, sin * x + cos * y], axis=-1)
+
+
+def detection_features(
+    records: FloatArray,
+    appearance: np.ndarray,
+    dt_s: FloatArray,
+    origin_world: FloatArray,
+    yaw_ref_rad: FloatArray,
+) -> Float32Array:
+    """Features of detections in their tracks' reference frames (the module docstring's table).
+
+    All leading dimensions ``...`` broadcast: e.g. records (B, T, 13) with origins (B, 1, 3).
+
+    Args:
+        records: (..., 13) world-frame detection records from :func:`world_records`.
+        appearance: (..., F) embeddings, NaN rows where absent (F may be 0).
+        dt_s: (...) detection time minus the query time, seconds.
+        origin_world: (..., 3) world position of each track's reference point.
+        yaw_ref_rad: (...) world yaw of the reference frame's x axis.
+
+    Returns:
+        (..., BASE_DIM + F) float32 features.
+    """
+    records = np.asarray(records, np.float64)
+    shape = records.shape[:-1]
+    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
+    c, s = np.broadcast_to(c, shape), np.broadcast_to(s, shape)
+    rel = records[..., 0:3] - origin_world
+    xy = _rotate(rel[..., :2], c, -s)  # world -> reference frame: rotate by -yaw_ref
+    heading = records[..., 6] - yaw_ref_rad
+    speed = _rotate(records[..., 7:9], c, -s)
+    accel = _rotate(records[..., 9:11], c, -s)
+    has_motion = np.isfinite(speed).all(axis=-1)
+    speed = np.where(np.isfinite(speed), speed, 0.0)
+    accel = np.where(np.isfinite(accel), accel, 0.0)
+    types = np.clip(records[..., 11].astype(np.int64), 0, NUM_TYPES - 1)
+    appearance = np.asarray(appearance, np.float32)
+    f = appearance.shape[-1]
+    out = np.zeros((*shape, BASE_DIM + f), np.float32)
+    out[..., 0:2] = xy / POS_SCALE_M
+    out[..., 2] = rel[..., 2] / POS_SCALE_M
+    out[..., 3:6] = np.log(np.maximum(records[..., 3:6], 1e-3))
+    out[..., 6] = np.sin(heading)
+    out[..., 7] = np.cos(heading)
+    out[..., 8:10] = speed / VEL_SCALE_MPS
+    out[..., 10:12] = accel / ACC_SCALE_MPS2
+    out[..., COL_MOTION_FLAG] = has_motion
+    out[..., COL_DT] = dt_s
+    out[..., 14] = records[..., 12]
+    out[..., 15:20] = np.arange(NUM_TYPES) == types[..., None]
+    if f:
+        present = np.isfinite(appearance).all(axis=-1)
+        out[..., COL_APPEARANCE_FLAG] = present
+        out[..., BASE_DIM:] = np.where(present[..., None], appearance, 0.0)
+    return out
+
+
+def drop_optional(features: Float32Array, drop_appearance: np.ndarray,
+                  drop_motion: np.ndarray) -> Float32Array:
+    """Removes appearance and/or detector motion, as if the detector had not provided them.
+
+    Args:
+        features: (B, ..., C) features from :func:`detection_features`.
+        drop_appearance: (B,) bool, samples whose appearance is dropped.
+        drop_motion: (B,) bool, samples whose detector motion is dropped.
+
+    Returns:
+        (B, ..., C) features (a copy where anything was dropped).
+    """
+    if not (np.any(drop_appearance) or np.any(drop_motion)):
+        return features
+    out = features.copy()
+    out[drop_appearance, ..., COL_APPEARANCE_FLAG:] = 0.0
+    out[drop_motion, ..., COL_MOTION] = 0.0
+    out[drop_motion, ..., COL_MOTION_FLAG] = 0.0
+    return out
+
+
+def states_to_reference(states_world: FloatArray, origin_world: FloatArray,
+                        yaw_ref_rad: FloatArray) -> FloatArray:
+    """World-frame states to reference-frame states.
+
+    Args:
+        states_world: (..., 6) x, y, vx, vy, ax, ay along world axes.
+        origin_world: (..., 2 or 3) reference points (only x, y are used).
+        yaw_ref_rad: (...) world yaw of the reference frames.
+
+    Returns:
+        (..., 6) states relative to the origins, along the reference axes.
+    """
+    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
+    out = np.empty(np.broadcast_shapes(np.shape(states_world), np.shape(c) + (6,)))
+    out[..., 0:2] = _rotate(states_world[..., 0:2] - origin_world[..., :2], c, -s)
+    out[..., 2:4] = _rotate(states_world[..., 2:4], c, -s)
+    out[..., 4:6] = _rotate(states_world[..., 4:6], c, -s)
+    return out
+
+
+def states_to_world(states_ref: FloatArray, origin_world: FloatArray,
+                    yaw_ref_rad: FloatArray) -> FloatArray:
+    """Inverse of :func:`states_to_reference`.
+
+    Args:
+        states_ref: (..., 6) reference-frame states.
+        origin_world: (..., 2 or 3) reference points.
+        yaw_ref_rad: (...) world yaw of the reference frames.
+
+    Returns:
+        (..., 6) world-frame states.
+    """
+    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
+    out = np.empty(np.broadcast_shapes(np.shape(states_ref), np.shape(c) + (6,)))
+    out[..., 0:2] = _rotate(states_ref[..., 0:2], c, s) + origin_world[..., :2]
+    out[..., 2:4] = _rotate(states_ref[..., 2:4], c, s)
+    out[..., 4:6] = _rotate(states_ref[..., 4:6], c, s)
+    return out

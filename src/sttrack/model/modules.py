@@ -1,0 +1,203 @@
+"""The STT network (paper §III-B, DESIGN §7): DE, TF, TSD and TDI.
+
+- **Detection Encoder (DE)**: an MLP over the feature vector of
+  :func:`sttrack.model.features.detection_features` (geometry relative to the track's reference
+  point, size, heading, appearance with presence flag, detector motion with presence flag, time
+  offset, score, type) -> ``D``-dim embedding.
+- **Temporal Fusion (TF)**: the T history embeddings plus a sinusoidal encoding of their time
+  offsets, and one learned aggregation token, go through ``tf_layers`` pre-norm self-attention
+  layers; padded history slots (short tracks) are masked as keys, so they never reach a valid
+  token. The aggregation token's output is the track query ``Q`` (B, D).
+- **Track State Decoder (TSD)**: MLP(Q) -> state ``[x, y, vx, vy, ax, ay]`` at the query time.
+- **Track-Detection Interaction (TDI)**: the query and its K context-detection embeddings go
+  through ``tdi_layers`` transformer layers (padded context slots masked as keys); an MLP over each
+  context token joined with the query token gives the association logit, and an MLP over the query
+  token the state at t.
+
+States are in the reference frame of :mod:`sttrack.model.features`, in metres, m/s and m/s²; the
+heads' outputs are multiplied by ``STATE_SCALE`` so that their raw outputs are of order one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import torch
+from torch import nn
+
+from sttrack.model.features import feature_dim
+from sttrack.types import FrozenConfig
+
+STATE_SCALE = (1.0, 1.0, 5.0, 5.0, 2.0, 2.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig(FrozenConfig):
+    """Size of the network (saved in every checkpoint).
+
+    Attributes:
+        d_model: embedding width D.
+        heads: attention heads.
+        ff_dim: feed-forward width in the transformer layers.
+        tf_layers: Temporal Fusion self-attention layers.
+        tdi_layers: Track-Detection Interaction layers.
+        track_length: T, history detections per track.
+        context_size: K, context detections per track.
+        appearance_dim: F, size of the detections' appearance embedding (0: none).
+        time_freqs: sinusoid frequencies of the time encoding.
+    """
+
+    d_model: int = 64
+    heads: int = 4
+    ff_dim: int = 128
+    tf_layers: int = 2
+    tdi_layers: int = 1
+    track_length: int = 10
+    context_size: int = 20
+    appearance_dim: int = 0
+    time_freqs: int = 8
+
+    def __post_init__(self) -> None:
+        if self.d_model % self.heads:
+            raise ValueError("d_model must be a multiple of heads")
+        if min(self.d_model, self.heads, self.ff_dim, self.track_length, self.context_size) < 1:
+            raise ValueError("sizes must be positive")
+        if self.tf_layers < 1 or self.tdi_layers < 1 or self.appearance_dim < 0:
+            raise ValueError("need at least one TF and one TDI layer, appearance_dim >= 0")
+
+
+def _mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.GELU(), nn.Linear(d_hidden, d_out))
+
+
+def _layers(cfg: ModelConfig, n: int) -> nn.TransformerEncoder:
+    layer = nn.TransformerEncoderLayer(cfg.d_model, cfg.heads, cfg.ff_dim, dropout=0.0,
+                                       activation="gelu", batch_first=True, norm_first=True)
+    # Nested-tensor fast path off: it changes results with padding and is slower for short sets.
+    return nn.TransformerEncoder(layer, n, enable_nested_tensor=False)
+
+
+class STTModel(nn.Module):
+    """Detection Encoder, Temporal Fusion, Track State Decoder and Track-Detection Interaction.
+
+    Args:
+        config: the network size.
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        d = config.d_model
+        c_in = feature_dim(config.appearance_dim)
+        self.encoder = nn.Sequential(nn.Linear(c_in, d), nn.GELU(), nn.Linear(d, d), nn.LayerNorm(d))
+        self.time_proj = nn.Linear(2 * config.time_freqs, d)
+        self.register_buffer(
+            "freqs", torch.exp(torch.linspace(math.log(0.5), math.log(20.0), config.time_freqs)),
+            persistent=False)
+        self.agg_token = nn.Parameter(torch.zeros(1, 1, d))
+        self.fusion = _layers(config, config.tf_layers)
+        self.query_norm = nn.LayerNorm(d)
+        self.tsd = _mlp(d, d, 6)
+        self.query_type = nn.Parameter(torch.zeros(1, 1, d))
+        self.interaction = _layers(config, config.tdi_layers)
+        self.tdi_norm = nn.LayerNorm(d)
+        self.assoc_head = _mlp(2 * d, d, 1)
+        self.tdi_state = _mlp(d, d, 6)
+        self.register_buffer("state_scale", torch.tensor(STATE_SCALE), persistent=False)
+        nn.init.normal_(self.agg_token, std=0.02)
+        nn.init.normal_(self.query_type, std=0.02)
+
+    def state_head_parameters(self) -> list[nn.Parameter]:
+        """Parameters of the two state heads (TSD and TDI's state MLP), for ``--no-joint``."""
+        return [*self.tsd.parameters(), *self.tdi_state.parameters()]
+
+    def encode_detections(self, features: torch.Tensor) -> torch.Tensor:
+        """DE. features: (..., C) -> (..., D) embeddings."""
+        return self.encoder(features)
+
+    def _time_encoding(self, dt_s: torch.Tensor) -> torch.Tensor:
+        angles = dt_s[..., None] * self.freqs
+        return self.time_proj(torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1))
+
+    def track_queries(self, hist_features: torch.Tensor, hist_valid: torch.Tensor,
+                      hist_dt_s: torch.Tensor) -> torch.Tensor:
+        """DE + TF: the track queries.
+
+        Args:
+            hist_features: (B, T, C) history detection features.
+            hist_valid: (B, T) bool, False for padding.
+            hist_dt_s: (B, T) detection time minus query time, seconds.
+
+        Returns:
+            (B, D) track queries Q.
+        """
+        b = hist_features.shape[0]
+        tokens = self.encode_detections(hist_features) + self._time_encoding(hist_dt_s)
+        tokens = torch.cat([self.agg_token.expand(b, -1, -1), tokens], dim=1)
+        pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=hist_valid.device),
+                         ~hist_valid], dim=1)
+        out = self.fusion(tokens, src_key_padding_mask=pad)
+        return self.query_norm(out[:, 0])
+
+    def decode_state(self, queries: torch.Tensor) -> torch.Tensor:
+        """TSD. queries: (B, D) -> (B, 6) state at the query time (reference frame)."""
+        return self.tsd(queries) * self.state_scale
+
+    def interact(self, queries: torch.Tensor, ctx_features: torch.Tensor,
+                 ctx_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """TDI.
+
+        Args:
+            queries: (B, D) track queries.
+            ctx_features: (B, K, C) context detection features.
+            ctx_valid: (B, K) bool, False for padding.
+
+        Returns:
+            (B, K) association logits (padding: -inf) and (B, 6) states at t.
+        """
+        logits, token = self._interact_tokens(queries, ctx_features, ctx_valid)
+        return logits, self.tdi_state(token) * self.state_scale
+
+    def _interact_tokens(self, queries: torch.Tensor, ctx_features: torch.Tensor,
+                         ctx_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self._tdi_tokens(queries, ctx_features, ctx_valid)
+        q, c = out[:, :1], out[:, 1:]
+        logits = self.assoc_head(torch.cat([c, q.expand_as(c)], dim=-1))[..., 0]
+        return logits.masked_fill(~ctx_valid, float("-inf")), q[:, 0]
+
+    def forward(self, hist_features: torch.Tensor, hist_valid: torch.Tensor,
+                hist_dt_s: torch.Tensor, ctx_features: torch.Tensor, ctx_valid: torch.Tensor,
+                detach_queries: bool = False) -> dict[str, torch.Tensor]:
+        """The training forward pass.
+
+        Args:
+            hist_features: (B, T, C).
+            hist_valid: (B, T) bool.
+            hist_dt_s: (B, T) seconds.
+            ctx_features: (B, K, C).
+            ctx_valid: (B, K) bool.
+            detach_queries: feed the state heads with frozen queries (``--no-joint`` head fit).
+
+        Returns:
+            ``logits`` (B, K), ``state_t`` (B, 6) from TDI, ``state_prev`` (B, 6) from TSD.
+        """
+        if detach_queries:
+            with torch.no_grad():
+                q = self.track_queries(hist_features, hist_valid, hist_dt_s)
+                logits, token = self._interact_tokens(q, ctx_features, ctx_valid)
+            return {"logits": logits, "state_t": self.tdi_state(token) * self.state_scale,
+                    "state_prev": self.decode_state(q)}
+        q = self.track_queries(hist_features, hist_valid, hist_dt_s)
+        logits, state_t = self.interact(q, ctx_features, ctx_valid)
+        return {"logits": logits, "state_t": state_t, "state_prev": self.decode_state(q)}
+
+    def _tdi_tokens(self, queries: torch.Tensor, ctx_features: torch.Tensor,
+                    ctx_valid: torch.Tensor) -> torch.Tensor:
+        """(B, 1 + K, D) TDI outputs: the query token, then the context tokens."""
+        b = queries.shape[0]
+        ctx = self.encode_detections(ctx_features)
+        tokens = torch.cat([(queries[:, None] + self.query_type), ctx], dim=1)
+        pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=ctx_valid.device), ~ctx_valid],
+                        dim=1)
+        return self.tdi_norm(self.interaction(tokens, src_key_padding_mask=pad))  # type: ignore[no-any-return]

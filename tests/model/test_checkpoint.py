@@ -1,0 +1,69 @@
+import pytest
+import torch
+
+from sttrack.cli import main
+from sttrack.errors import InputError
+from sttrack.model.checkpoint import load_model, read_checkpoint, save_checkpoint
+from sttrack.model.modules import ModelConfig, STTModel
+
+
+def _model():
+    torch.manual_seed(0)
+    return STTModel(ModelConfig(d_model=16, heads=2, ff_dim=32, appearance_dim=2))
+
+
+def test_round_trip(tmp_path):
+    model = _model()
+    path = tmp_path / "ck.pt"
+    save_checkpoint(path, model, {"seed": 3}, {"step": 7})
+    loaded, payload = load_model(path)
+    assert loaded.config == model.config
+    assert payload["train_config"] == {"seed": 3} and payload["training"]["step"] == 7
+    for (k, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "other pickle"],
+                         ids=["truncated", "random bytes", "empty file", "not an STT checkpoint"])
+def test_bad_file_is_one_line_error(tmp_path, damage):
+    path = tmp_path / "ck.pt"
+    save_checkpoint(path, _model())
+    data = path.read_bytes()
+    if damage == "truncate":
+        path.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        path.write_bytes(bytes(range(256)) * 10)
+    elif damage == "empty":
+        path.write_bytes(b"")
+    else:
+        torch.save({"weights": torch.zeros(3)}, path)
+    with pytest.raises(InputError) as exc:
+        read_checkpoint(path)
+    assert str(path) in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        read_checkpoint(tmp_path / "nope.pt")
+
+
+def test_unsafe_pickle_is_refused(tmp_path):
+    class Evil:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    path = tmp_path / "evil.pt"
+    torch.save({"format": "sttrack-stt", "x": Evil()}, path)
+    with pytest.raises(InputError, match="not a readable"):
+        read_checkpoint(path)
+
+
+def test_cli_resume_from_corrupt_checkpoint(tmp_path, tiny_dataset, capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x80\x02garbage")
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--data", str(tiny_dataset), "--out", str(bad), "--resume"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.pt" in err

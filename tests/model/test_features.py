@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+
+from sttrack.model import features as F
+
+
+def _records(n, rng):
+    boxes = np.column_stack([rng.uniform(-50, 50, (n, 3)), rng.uniform(0.5, 5, (n, 3)),
+                             rng.uniform(-np.pi, np.pi, n)])
+    return F.world_records(boxes, rng.normal(size=(n, 2)), rng.normal(size=(n, 2)),
+                           rng.integers(1, 5, n), rng.uniform(0, 1, n))
+
+
+def test_translation_invariant():
+    rng = np.random.default_rng(0)
+    rec = _records(8, rng)
+    app = rng.normal(size=(8, 3)).astype(np.float32)
+    origin = np.array([3.0, -2.0, 0.5])
+    a = F.detection_features(rec, app, np.zeros(8), origin, 0.3)
+    shifted = rec.copy()
+    shifted[:, :3] += [1000.0, -500.0, 2.0]
+    b = F.detection_features(shifted, app, np.zeros(8), origin + [1000.0, -500.0, 2.0], 0.3)
+    np.testing.assert_allclose(a, b, atol=1e-4)
+
+
+def test_rotation_of_world_and_reference_frame_cancels():
+    rng = np.random.default_rng(1)
+    rec = _records(5, rng)
+    app = np.zeros((5, 0), np.float32)
+    origin = np.array([1.0, 2.0, 0.0])
+    phi = 0.7
+    c, s = np.cos(phi), np.sin(phi)
+    r = np.array([[c, -s], [s, c]])
+    rot = rec.copy()
+    rot[:, :2] = rec[:, :2] @ r.T
+    rot[:, 6] = rec[:, 6] + phi
+    rot[:, 7:9] = rec[:, 7:9] @ r.T
+    rot[:, 9:11] = rec[:, 9:11] @ r.T
+    o2 = origin.copy()
+    o2[:2] = origin[:2] @ r.T
+    a = F.detection_features(rec, app, np.zeros(5), origin, 0.2)
+    b = F.detection_features(rot, app, np.zeros(5), o2, 0.2 + phi)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_layout_values():
+    rec = F.world_records(np.array([[12.0, 5.0, 1.0, 4.0, 2.0, 1.5, np.pi / 2]]),
+                          np.array([[0.0, 10.0]]), np.array([[np.nan, np.nan]]), [1], [0.8])
+    f = F.detection_features(rec, np.array([[np.nan, np.nan]], np.float32), np.array([-0.2]),
+                             np.array([10.0, 5.0, 0.0]), np.pi / 2)[0]
+    # Reference x axis points along world +y: the detection 2 m along world +x is at y_ref = -2.
+    np.testing.assert_allclose(f[0:3], [0.0, -0.2, 0.1], atol=1e-6)
+    np.testing.assert_allclose(f[3:6], np.log([4.0, 2.0, 1.5]), atol=1e-6)
+    np.testing.assert_allclose(f[6:8], [0.0, 1.0], atol=1e-6)  # heading along the ref x axis
+    np.testing.assert_allclose(f[8:10], [1.0, 0.0], atol=1e-6)  # 10 m/s along ref x, scaled
+    np.testing.assert_allclose(f[10:12], [0.0, 0.0])  # null accel -> 0
+    assert f[F.COL_MOTION_FLAG] == 1.0
+    assert f[F.COL_DT] == pytest.approx(-0.2)
+    assert f[14] == pytest.approx(0.8)
+    np.testing.assert_array_equal(f[15:20], [0, 1, 0, 0, 0])
+    assert f[F.COL_APPEARANCE_FLAG] == 0.0 and not f[F.BASE_DIM:].any()
+
+
+@pytest.mark.parametrize("drop_app,drop_mot", [(True, False), (False, True), (True, True)],
+                         ids=["appearance", "motion", "both"])
+def test_drop_optional(drop_app, drop_mot):
+    rng = np.random.default_rng(2)
+    rec = _records(6, rng).reshape(2, 3, -1)
+    app = rng.normal(size=(2, 3, 4)).astype(np.float32)
+    f = F.detection_features(rec, app, np.zeros((2, 3)), np.zeros((2, 1, 3)), np.zeros((2, 1)))
+    out = F.drop_optional(f, np.array([drop_app, False]), np.array([drop_mot, False]))
+    np.testing.assert_array_equal(out[1], f[1])
+    assert (out[0, :, F.COL_APPEARANCE_FLAG:] == 0).all() == drop_app
+    assert (out[0, :, F.COL_MOTION_FLAG] == 0).all() == drop_mot
+    np.testing.assert_array_equal(out[0, :, :8], f[0, :, :8])
+
+
+def test_states_round_trip():
+    rng = np.random.default_rng(3)
+    s = rng.normal(size=(7, 6)) * 10
+    origin = rng.normal(size=(7, 3))
+    yaw = rng.uniform(-3, 3, 7)
+    ref = F.states_to_reference(s, origin, yaw)
+    np.testing.assert_allclose(F.states_to_world(ref, origin, yaw), s, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(ref[:, 2:4], axis=1), np.linalg.norm(s[:, 2:4], axis=1))

@@ -1,0 +1,86 @@
+import pytest
+import torch
+
+from sttrack.errors import InputError
+from sttrack.model.features import feature_dim
+from sttrack.model.modules import ModelConfig, STTModel
+
+CFG = ModelConfig(d_model=32, heads=4, ff_dim=64, track_length=5, context_size=6, appearance_dim=3)
+
+
+def _inputs(b=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    c = feature_dim(3)
+    hist = torch.randn(b, 5, c, generator=g)
+    ctx = torch.randn(b, 6, c, generator=g)
+    hist_valid = torch.tensor([[1, 1, 1, 1, 1], [1, 1, 0, 0, 0], [1, 0, 0, 0, 0], [1, 1, 1, 0, 0]],
+                              dtype=torch.bool)[:b]
+    ctx_valid = torch.tensor([[1, 1, 1, 1, 1, 1], [1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0],
+                              [1, 1, 0, 0, 0, 0]], dtype=torch.bool)[:b]
+    dt = -0.1 * torch.arange(5, dtype=torch.float32).expand(b, 5)
+    return hist, hist_valid, dt, ctx, ctx_valid
+
+
+def test_shapes():
+    model = STTModel(CFG).eval()
+    out = model(*_inputs())
+    assert out["logits"].shape == (4, 6)
+    assert out["state_t"].shape == (4, 6) and out["state_prev"].shape == (4, 6)
+    assert model.track_queries(*_inputs()[:3]).shape == (4, 32)
+    assert torch.isfinite(out["state_t"]).all() and torch.isfinite(out["state_prev"]).all()
+
+
+def test_padding_never_leaks():
+    torch.manual_seed(0)
+    model = STTModel(CFG).eval()
+    hist, hv, dt, ctx, cv = _inputs()
+    with torch.no_grad():
+        a = model(hist, hv, dt, ctx, cv)
+        hist2, ctx2, dt2 = hist.clone(), ctx.clone(), dt.clone()
+        hist2[~hv] = 1e3 * torch.randn_like(hist2[~hv])
+        dt2[~hv] = 55.0
+        ctx2[~cv] = -1e3
+        b = model(hist2, hv, dt2, ctx2, cv)
+    torch.testing.assert_close(a["state_t"], b["state_t"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(a["state_prev"], b["state_prev"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(a["logits"][cv], b["logits"][cv], rtol=1e-5, atol=1e-5)
+    assert torch.isneginf(a["logits"][~cv]).all()
+
+
+def test_valid_slots_do_matter():
+    torch.manual_seed(0)
+    model = STTModel(CFG).eval()
+    hist, hv, dt, ctx, cv = _inputs()
+    with torch.no_grad():
+        a = model(hist, hv, dt, ctx, cv)
+        hist2 = hist.clone()
+        hist2[0, 0] += 1.0
+        b = model(hist2, hv, dt, ctx, cv)
+    assert not torch.allclose(a["state_prev"][0], b["state_prev"][0])
+    torch.testing.assert_close(a["state_prev"][1:], b["state_prev"][1:])
+
+
+def test_batch_independence():
+    torch.manual_seed(0)
+    model = STTModel(CFG).eval()
+    inputs = _inputs()
+    with torch.no_grad():
+        full = model(*inputs)
+        one = model(*[x[1:2] for x in inputs])
+    torch.testing.assert_close(full["state_t"][1:2], one["state_t"], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("kw", [{"d_model": 30, "heads": 4}, {"tf_layers": 0}, {"context_size": 0}],
+                         ids=["width not divisible by heads", "no TF layer", "no context"])
+def test_bad_config(kw):
+    with pytest.raises(InputError):
+        ModelConfig.from_dict(kw)
+
+
+def test_detach_queries_freezes_everything_but_heads():
+    model = STTModel(CFG)
+    out = model(*_inputs(), detach_queries=True)
+    (out["state_t"].sum() + out["state_prev"].sum()).backward()
+    heads = {id(p) for p in model.state_head_parameters()}
+    for p in model.parameters():
+        assert (p.grad is not None) == (id(p) in heads)

@@ -1,0 +1,153 @@
+import numpy as np
+import pytest
+
+from sttrack.data.io import BoxTable, DatasetFolder, Segment
+from sttrack.data.schema import TableKind
+from sttrack.geometry.transforms import inverse_pose, make_pose, transform_boxes
+from sttrack.model import features as F
+from sttrack.training.samples import (
+    SampleCache,
+    SampleConfig,
+    build_samples,
+    make_batch,
+    match_detections,
+)
+from tests.training.synthetic import labelled_segment
+
+CAR = [4.5, 2.0, 1.6]
+PED = [0.8, 0.8, 1.8]
+
+
+def _hand_segment(ego_yaw_rate=0.0, extra=None):
+    """Car 'a' (static in the world at (20, 0)) and pedestrian 'b' at (21.5, 0), 6 frames.
+
+    Car detections at frames 0, 1, 3, 4, 5 (missed at 2); a false-positive car 3 m from it at
+    frame 4; pedestrian detected every frame.
+    """
+    n = 6
+    ts = 1_000_000 + 100_000 * np.arange(n)
+    poses = np.stack([make_pose(1.0 * i, 0.5 * i, ego_yaw_rate * i) for i in range(n)])
+    lab_t, lab_b, lab_ty, lab_id = [], [], [], []
+    det_t, det_b, det_ty = [], [], []
+    for i in range(n):
+        vfw = inverse_pose(poses[i])
+        car = transform_boxes(vfw, np.array([[20.0, 0.0, 1.0, *CAR, 0.0]]))[0]
+        ped = transform_boxes(vfw, np.array([[21.5, 0.0, 1.0, *PED, 0.0]]))[0]
+        lab_t += [ts[i]] * 2
+        lab_b += [car, ped]
+        lab_ty += [1, 2]
+        lab_id += ["a", "b"]
+        dets = [(ped, 2)]
+        if i != 2:
+            dets.append((car + [0.1, 0, 0, 0, 0, 0, 0], 1))
+        if i == 4:
+            dets.append((transform_boxes(vfw, np.array([[20.0, 3.0, 1.0, *CAR, 0.0]]))[0], 1))
+        for b, ty in dets:
+            det_t.append(ts[i])
+            det_b.append(b)
+            det_ty.append(ty)
+    labels = BoxTable.from_columns(TableKind.LABELS, lab_t, np.array(lab_b), lab_ty,
+                                   speed=np.zeros((len(lab_t), 2)), accel=np.zeros((len(lab_t), 2)),
+                                   object_ids=lab_id, num_lidar_points=np.full(len(lab_t), 10))
+    k = len(det_t)
+    dets = BoxTable.from_columns(TableKind.DETECTIONS, det_t, np.array(det_b), det_ty,
+                                 scores=np.full(k, 0.9), extra=extra(k) if extra else None)
+    return Segment("hand", ts, poses, dets, labels)
+
+
+def _det_frame(seg, row):
+    return int(np.searchsorted(seg.timestamps_micros, seg.detections.timestamps_micros[row]))
+
+
+def test_histories_gaps_contexts_and_labels():
+    seg = _hand_segment()
+    s = build_samples(seg, SampleConfig(track_length=3, context_size=4, max_gap_frames=2))
+    car = s.types == 1
+    # Car samples at t = 1..5 (t = 0 has no history).
+    assert car.sum() == 5
+    hist_frames = [[_det_frame(seg, r) if r >= 0 else -1 for r in row] for row in s.hist[car]]
+    assert hist_frames == [[0, -1, -1], [1, 0, -1], [1, 0, -1], [3, 1, 0], [4, 3, 1]]
+    ctx = s.ctx[car]
+    labels = s.ctx_label[car]
+    assert (ctx[1] == -1).all()  # t = 2: the car was missed, context empty of cars
+    np.testing.assert_array_equal(labels.sum(axis=1), [1, 0, 1, 1, 1])
+    # t = 4: own detection first (nearest), then the false positive 3 m away, labelled 0.
+    assert (ctx[3] >= 0).sum() == 2 and labels[3].tolist() == [True, False, False, False]
+    fp_row = ctx[3, 1]
+    assert match_detections(seg, SampleConfig())[seg.labels.types == 1].tolist().count(fp_row) == 0
+    # Same-type contexts: the pedestrian detection never enters a car context.
+    ped_rows = np.flatnonzero(seg.detections.types == 2)
+    assert not np.isin(ctx, ped_rows).any()
+    ped = s.types == 2
+    assert (s.ctx_label[ped].sum(axis=1) == 1).all()
+
+
+def test_gap_limit_drops_stale_tracks():
+    seg = _hand_segment()
+    s = build_samples(seg, SampleConfig(track_length=3, max_gap_frames=0))
+    # t = 3 follows a miss at t = 2: with no gap allowed that sample is dropped.
+    assert (s.types == 1).sum() == 4
+
+
+@pytest.mark.parametrize("yaw_rate", [0.0, 0.3], ids=["straight ego", "turning ego"])
+def test_one_consistent_reference_frame(yaw_rate):
+    seg = _hand_segment(ego_yaw_rate=yaw_rate)
+    s = build_samples(seg, SampleConfig(track_length=3))
+    car = np.flatnonzero(s.types == 1)
+    b = make_batch(s, car)
+    # The car is static in the world: every history detection sits at the reference point
+    # (up to the detector's 0.1 m offset along the vehicle x axis of its own frame), and so does
+    # the gt at t and t-1, whatever the ego does.
+    pos = b["hist_features"][..., 0:2] * F.POS_SCALE_M
+    assert np.abs(pos[b["hist_valid"]]).max() < 0.25
+    assert np.abs(b["target_t"][:, :2]).max() < 0.15
+    np.testing.assert_allclose(b["target_t"][:, 2:], 0.0, atol=1e-9)
+    # Time offsets: most recent history detection at tau or earlier (gap), all <= 0.
+    assert (b["hist_dt"][b["hist_valid"]] <= 1e-6).all()
+    assert b["hist_dt"][1, 0] == pytest.approx(0.0) and b["hist_dt"][2, 0] == pytest.approx(-0.1)
+
+
+def test_sim_columns_are_never_read():
+    lying = lambda k: {"sim_object_id": np.array(["zzz"] * k, dtype=object),  # noqa: E731
+                       "sim_is_false_positive": np.ones(k, bool)}
+    a = build_samples(_hand_segment(), SampleConfig())
+    b = build_samples(_hand_segment(extra=lying), SampleConfig())
+    np.testing.assert_array_equal(a.hist, b.hist)
+    np.testing.assert_array_equal(a.ctx_label, b.ctx_label)
+
+
+@pytest.mark.parametrize("matcher", ["center", "iou"])
+def test_matchers_agree_on_clean_data(matcher):
+    seg = labelled_segment(frames=10, objects=5, seed=3, fp_per_frame=0.0, noise_m=0.05)
+    m = match_detections(seg, SampleConfig(matcher=matcher))
+    assert (m >= 0).mean() > 0.8
+    det = seg.detections
+    # Every match is of the same type, in the same frame.
+    ok = m >= 0
+    assert (det.types[m[ok]] == seg.labels.types[ok]).all()
+    assert (det.timestamps_micros[m[ok]] == seg.labels.timestamps_micros[ok]).all()
+
+
+def test_cache_round_trip_and_determinism(tmp_path):
+    folder = DatasetFolder(tmp_path / "data")
+    folder.write_segment(labelled_segment("s0", frames=15, objects=4, seed=1))
+    cfg = SampleConfig(track_length=4)
+    cache = SampleCache(folder.root, tmp_path / "cache", cfg)
+    first = cache.get("s0")
+    assert cache.path("s0").exists()
+    again = SampleCache(folder.root, tmp_path / "cache", cfg).get("s0")
+    fresh = build_samples(folder.read_segment("s0"), cfg)
+    for name in ("hist", "ctx", "ctx_label", "target_t", "records"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(again, name))
+        np.testing.assert_array_equal(getattr(first, name), getattr(fresh, name))
+    # A different config is a different cache file.
+    assert SampleCache(folder.root, tmp_path / "cache", SampleConfig(track_length=5)).path("s0") \
+        != cache.path("s0")
+
+
+def test_empty_segment_yields_no_samples():
+    seg = _hand_segment()
+    empty = Segment("e", seg.timestamps_micros, seg.world_from_vehicle,
+                    BoxTable.empty(TableKind.DETECTIONS), seg.labels)
+    s = build_samples(empty, SampleConfig())
+    assert len(s) == 0

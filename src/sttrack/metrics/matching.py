@@ -281,7 +281,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
           n_pr_codes: int,
           edge_off: np.ndarray, edge_gt: np.ndarray, edge_pr: np.ndarray, edge_iou: np.ndarray,
           edge_ok: np.ndarray, edge_err: np.ndarray, edge_large: np.ndarray,
-          cutoffs: np.ndarray) -> np.ndarray:
+          cutoffs: np.ndarray, motmetrics_compat: bool = False) -> np.ndarray:
     """Waymo CLEAR-MOT counts of one segment and class at every score cutoff, in one pass.
 
     Args:
@@ -305,6 +305,10 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
         edge_err: (E, 3) position, velocity, acceleration errors in fixed point.
         edge_large: (E, 3) whether each error is a large error.
         cutoffs: (K,) increasing score cutoffs.
+        motmetrics_compat: use py-motmetrics' CLEAR-MOT rules instead of Waymo's, for parity
+            tests only: the memory is each gt's last matched pred and is never forgotten, no GT
+            eviction is counted, and the Hungarian step maximises the number of matches first
+            (then the sum of IoU).
 
     Returns:
         (K, NUM_FIELDS) int64 counts per cutoff (fields ``F_*``).
@@ -367,7 +371,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                 if pc < 0:
                     continue
                 prow = pr_row_of[pc]
-                if prow < 0 or pr_score[prow] < cut:
+                if prow < 0 or pr_score[prow] < cut or m_row[prow - p0] >= 0:
                     continue
                 for e in range(first_edge[i], first_edge[i + 1]):
                     if edge_pr[e0 + e] == prow and edge_ok[e0 + e]:
@@ -389,7 +393,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                     continue
                 rem_r[n_rem] = i
                 rem_c[n_rem] = j
-                rem_w[n_rem] = edge_iou[ge]
+                rem_w[n_rem] = edge_iou[ge] + (1e3 if motmetrics_compat else 0.0)
                 rem_e[n_rem] = e
                 n_rem += 1
             if n_rem:
@@ -425,7 +429,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                 if gt_mem[k, gc] >= 0 and gt_mem[k, gc] != pc:
                     acc[k, F_MISMATCH] += 1
                 og = pr_mem[k, pc]
-                if og >= 0 and og != gc and gt_row_of[og] < 0:
+                if og >= 0 and og != gc and gt_row_of[og] < 0 and not motmetrics_compat:
                     acc[k, F_MISMATCH] += 1
             for j in range(npr):
                 prow = p0 + j
@@ -437,6 +441,9 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                     continue
                 gc = gt_code[g0 + i]
                 pc = pr_code[p0 + m_col[i]]
+                if motmetrics_compat:
+                    gt_mem[k, gc] = pc
+                    continue
                 og = pr_mem[k, pc]
                 if og >= 0 and og != gc:
                     gt_mem[k, og] = -1

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sttrack.geometry.iou import bev_corners, hull_area_pair, intersection_area_pair
+from sttrack.geometry.iou import hull_area_pair, intersection_area_pair
 from sttrack.types import FloatArray
 
 
@@ -38,13 +38,67 @@ class Assignment:
     unmatched_detections: np.ndarray
 
 
+@numba.njit(cache=True)
+def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det_types: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Admissible pairs, the isolated ones (sole candidate of both ends), and the rest.
+
+    Returns:
+        (M, N) admissible mask, (S,) rows and (S,) columns of the isolated pairs, and the rows
+        and columns with candidates that are not isolated.
+    """
+    m, n = cost.shape
+    ok = np.zeros((m, n), np.bool_)
+    row_deg = np.zeros(m, np.int64)
+    col_deg = np.zeros(n, np.int64)
+    row_last = np.full(m, -1, np.int64)
+    for i in range(m):
+        for j in range(n):
+            c = cost[i, j]
+            if track_types[i] == det_types[j] and np.isfinite(c) and c <= gate[i, j]:
+                ok[i, j] = True
+                row_deg[i] += 1
+                col_deg[j] += 1
+                row_last[i] = j
+    single_r = np.zeros(m, np.int64)
+    single_c = np.zeros(m, np.int64)
+    col_single = np.zeros(n, np.bool_)
+    s = 0
+    for i in range(m):
+        if row_deg[i] == 1 and col_deg[row_last[i]] == 1:
+            single_r[s] = i
+            single_c[s] = row_last[i]
+            col_single[row_last[i]] = True
+            s += 1
+    rest_r = np.zeros(m, np.int64)
+    r = 0
+    for i in range(m):
+        if row_deg[i] > 0 and not (row_deg[i] == 1 and col_deg[row_last[i]] == 1):
+            rest_r[r] = i
+            r += 1
+    rest_c = np.zeros(n, np.int64)
+    c2 = 0
+    for j in range(n):
+        if col_deg[j] > 0 and not col_single[j]:
+            rest_c[c2] = j
+            c2 += 1
+    return ok, single_r[:s], single_c[:s], rest_r[:r], rest_c[:c2]
+
+
 def assign(
     cost: FloatArray,
     track_types: np.ndarray,
     det_types: np.ndarray,
     gate: FloatArray | float,
 ) -> Assignment:
-    """Minimum-cost assignment among admissible pairs, solved per class.
+    """Minimum-cost assignment among admissible pairs (same type, finite cost within the gate).
+
+    Inadmissible pairs cost a constant larger than any admissible sum, so the solver first
+    maximises the number of admissible pairs, then minimises their cost; picked inadmissible pairs
+    are dropped. The admissible pairs form a bipartite graph whose connected components are
+    independent problems: a pair that is the only candidate of both its track and its detection
+    is matched directly, and one Hungarian solve covers the rest (types never share a component,
+    so this is the per-class solution).
 
     Args:
         cost: (M, N) pair costs (lower is better); NaN or inf means inadmissible.
@@ -55,33 +109,22 @@ def assign(
     Returns:
         The matched pairs (ordered by track index) and the unmatched indices.
     """
-    cost = np.asarray(cost, np.float64)
+    cost = np.ascontiguousarray(cost, np.float64)
     m, n = cost.shape
-    admissible = np.isfinite(cost) & (cost <= gate)
-    admissible &= np.asarray(track_types)[:, None] == np.asarray(det_types)[None, :]
-    rows_out: list[np.ndarray] = []
-    cols_out: list[np.ndarray] = []
-    if m and n and admissible.any():
-        big = 1e6 + (np.abs(cost[admissible]).max() if admissible.any() else 0.0) * 2.0
-        for t in np.unique(track_types):
-            ti = np.flatnonzero(track_types == t)
-            di = np.flatnonzero(det_types == t)
-            if len(ti) == 0 or len(di) == 0:
-                continue
-            block_ok = admissible[np.ix_(ti, di)]
-            if not block_ok.any():
-                continue
-            # Only rows/cols with at least one admissible pair take part (smaller problem).
-            r_any = np.flatnonzero(block_ok.any(axis=1))
-            c_any = np.flatnonzero(block_ok.any(axis=0))
-            sub_ok = block_ok[np.ix_(r_any, c_any)]
-            sub = np.where(sub_ok, cost[np.ix_(ti[r_any], di[c_any])], big)
-            r, c = linear_sum_assignment(sub)
-            keep = sub_ok[r, c]
-            rows_out.append(ti[r_any[r[keep]]])
-            cols_out.append(di[c_any[c[keep]]])
-    rows = np.concatenate(rows_out) if rows_out else np.zeros(0, np.int64)
-    cols = np.concatenate(cols_out) if cols_out else np.zeros(0, np.int64)
+    rows = np.zeros(0, np.int64)
+    cols = np.zeros(0, np.int64)
+    if m and n:
+        gate_mn = np.broadcast_to(np.asarray(gate, np.float64), (m, n))
+        admissible, rows, cols, rest_r, rest_c = _components(
+            cost, gate_mn, np.asarray(track_types, np.int64), np.asarray(det_types, np.int64))
+        if len(rest_r) and len(rest_c):
+            ok = admissible[np.ix_(rest_r, rest_c)]
+            sub_cost = cost[np.ix_(rest_r, rest_c)]
+            big = 1e6 + 2.0 * float(np.abs(sub_cost[ok]).sum())
+            r, c = linear_sum_assignment(np.where(ok, sub_cost, big))
+            keep = ok[r, c]
+            rows = np.concatenate([rows, rest_r[r[keep]]])
+            cols = np.concatenate([cols, rest_c[c[keep]]])
     order = np.argsort(rows, kind="stable")
     rows, cols = rows[order].astype(np.int64), cols[order].astype(np.int64)
     t_free = np.ones(m, bool)
@@ -96,27 +139,43 @@ def assign(
 
 
 @numba.njit(cache=True)
-def _giou3d_pairs(corners_a: np.ndarray, corners_b: np.ndarray, a: np.ndarray, b: np.ndarray,
-                  ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
+def _corners(box: np.ndarray) -> np.ndarray:
+    out = np.empty((4, 2))
+    c = np.cos(box[6])
+    s = np.sin(box[6])
+    hl = 0.5 * box[3]
+    hw = 0.5 * box[4]
+    lx = (hl, -hl, -hl, hl)  # front-left, rear-left, rear-right, front-right: counter-clockwise
+    ly = (hw, hw, -hw, -hw)
+    for k in range(4):
+        out[k, 0] = box[0] + c * lx[k] - s * ly[k]
+        out[k, 1] = box[1] + s * lx[k] + c * ly[k]
+    return out
+
+
+@numba.njit(cache=True)
+def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray) -> float:
+    top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
+    bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
+    inter = 0.0
+    if top_i > bot_i:
+        inter = intersection_area_pair(ca, cb) * (top_i - bot_i)
+    vol_a = a[i, 3] * a[i, 4] * a[i, 5]
+    vol_b = b[j, 3] * b[j, 4] * b[j, 5]
+    union = vol_a + vol_b - inter
+    top_u = max(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
+    bot_u = min(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
+    hull = max(hull_area_pair(ca, cb) * (top_u - bot_u), union)
+    if union <= 0.0:
+        return -1.0 if hull > 0.0 else 0.0
+    return min(max(inter / union - (hull - union) / hull, -1.0), 1.0)
+
+
+@numba.njit(cache=True)
+def _giou3d_pairs(a: np.ndarray, b: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
     out = np.empty(len(ii))
     for k in range(len(ii)):
-        i = ii[k]
-        j = jj[k]
-        top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
-        bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
-        inter = 0.0
-        if top_i > bot_i:
-            inter = intersection_area_pair(corners_a[i], corners_b[j]) * (top_i - bot_i)
-        vol_a = a[i, 3] * a[i, 4] * a[i, 5]
-        vol_b = b[j, 3] * b[j, 4] * b[j, 5]
-        union = vol_a + vol_b - inter
-        top_u = max(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
-        bot_u = min(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
-        hull = max(hull_area_pair(corners_a[i], corners_b[j]) * (top_u - bot_u), union)
-        if union <= 0.0:
-            out[k] = -1.0 if hull > 0.0 else 0.0
-        else:
-            out[k] = min(max(inter / union - (hull - union) / hull, -1.0), 1.0)
+        out[k] = _giou3d(a, b, ii[k], jj[k], _corners(a[ii[k]]), _corners(b[jj[k]]))
     return out
 
 
@@ -124,7 +183,8 @@ def giou_3d_pairs(a: FloatArray, b: FloatArray, ii: np.ndarray, jj: np.ndarray) 
     """3D GIoU of selected pairs only (same definition as :func:`sttrack.geometry.iou.giou_3d`).
 
     The tracker gates pairs by centre distance first, so only a few of the M x N pairs need the
-    polygon clipping; this reuses the geometry module's compiled primitives on those pairs.
+    polygon clipping; this reuses the geometry module's compiled clipping and hull primitives
+    (and its corner convention) on those pairs.
 
     Args:
         a: (M, 7) boxes.
@@ -137,10 +197,36 @@ def giou_3d_pairs(a: FloatArray, b: FloatArray, ii: np.ndarray, jj: np.ndarray) 
     """
     if len(ii) == 0:
         return np.zeros(0)
-    a = np.ascontiguousarray(a, np.float64)
-    b = np.ascontiguousarray(b, np.float64)
-    return _giou3d_pairs(bev_corners(a), bev_corners(b), a, b, np.asarray(ii, np.int64),
-                         np.asarray(jj, np.int64))
+    return _giou3d_pairs(np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64),
+                         np.asarray(ii, np.int64), np.asarray(jj, np.int64))
+
+
+@numba.njit(cache=True)
+def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
+                     max_dist: np.ndarray) -> np.ndarray:
+    m = a.shape[0]
+    n = b.shape[0]
+    out = np.full((m, n), np.inf)
+    # Sweep over detections sorted by x: each track looks only at |dx| <= its max distance.
+    order = np.argsort(b[:, 0])
+    xs = b[order, 0]
+    for i in range(m):
+        d = max_dist[i]
+        lo = np.searchsorted(xs, a[i, 0] - d)
+        hi = np.searchsorted(xs, a[i, 0] + d, side="right")
+        if lo >= hi:
+            continue
+        ca = _corners(a[i])
+        for k in range(lo, hi):
+            j = order[k]
+            if ta[i] != tb[j]:
+                continue
+            dx = a[i, 0] - b[j, 0]
+            dy = a[i, 1] - b[j, 1]
+            if dx * dx + dy * dy > d * d:
+                continue
+            out[i, j] = 1.0 - _giou3d(a, b, i, j, ca, _corners(b[j]))
+    return out
 
 
 def giou_cost(
@@ -163,15 +249,12 @@ def giou_cost(
         (M, N) cost in [0, 2], inf where not a candidate.
     """
     m, n = len(track_boxes), len(det_boxes)
-    cost = np.full((m, n), np.inf)
     if m == 0 or n == 0:
-        return cost
-    d2 = ((track_boxes[:, None, 0] - det_boxes[None, :, 0]) ** 2
-          + (track_boxes[:, None, 1] - det_boxes[None, :, 1]) ** 2)
-    near = (d2 <= (max_center_dist ** 2)[:, None]) & (track_types[:, None] == det_types[None, :])
-    ii, jj = np.nonzero(near)
-    cost[ii, jj] = 1.0 - giou_3d_pairs(track_boxes, det_boxes, ii, jj)
-    return cost
+        return np.full((m, n), np.inf)
+    return _giou_cost_dense(np.ascontiguousarray(track_boxes, np.float64),
+                            np.ascontiguousarray(det_boxes, np.float64),
+                            np.asarray(track_types, np.int64), np.asarray(det_types, np.int64),
+                            np.asarray(max_center_dist, np.float64))
 
 
 def mahalanobis_cost(

@@ -50,7 +50,7 @@ import numpy as np
 from sttrack.data.io import BoxTable, DatasetFolder, Frame, Segment, write_table
 from sttrack.data.schema import TableKind
 from sttrack.errors import InputError
-from sttrack.geometry.transforms import inverse_pose, rotate_vectors_2d, transform_boxes
+from sttrack.geometry.transforms import inverse_pose, wrap_angle
 from sttrack.types import TRACKED_TYPES, BoolArray, FloatArray
 
 
@@ -137,7 +137,8 @@ def check_frame_order(previous_micros: int | None, frame: Frame) -> None:
         )
 
 
-_TRACKED = np.array([int(t) for t in TRACKED_TYPES], dtype=np.int8)
+_TRACKED_LUT = np.zeros(256, bool)
+_TRACKED_LUT[[int(t) for t in TRACKED_TYPES]] = True
 
 
 def valid_detections(detections: BoxTable) -> BoolArray:
@@ -152,7 +153,7 @@ def valid_detections(detections: BoxTable) -> BoolArray:
     """
     boxes = detections.boxes
     ok = np.isfinite(boxes).all(axis=1) & (boxes[:, 3:6] > 0).all(axis=1)
-    ok &= np.isin(detections.types, _TRACKED)
+    ok &= _TRACKED_LUT[detections.types.astype(np.uint8)]
     if detections.scores is not None:
         ok &= np.isfinite(detections.scores)
     return ok  # type: ignore[no-any-return]
@@ -194,19 +195,32 @@ def detections_in_world(frame: Frame) -> WorldDetections:
         The detections, world frame.
     """
     det = frame.detections
-    index = np.flatnonzero(valid_detections(det))
+    ok = valid_detections(det)
+    index = np.arange(len(det)) if ok.all() else np.flatnonzero(ok)
     pose = frame.world_from_vehicle
     feats = det.features if det.features is not None else np.zeros((len(det), 0), np.float32)
     scores = det.scores if det.scores is not None else np.ones(len(det), np.float32)
+    rot = _yaw_rotation(pose)
+    boxes = det.boxes[index]
+    world = boxes.copy()
+    world[:, :3] = boxes[:, :3] @ pose[:3, :3].T + pose[:3, 3]
+    world[:, 6] = wrap_angle(boxes[:, 6] + np.arctan2(rot[1, 0], rot[0, 0]))
     return WorldDetections(
-        boxes=transform_boxes(pose, det.boxes[index]),
+        boxes=world,
         types=det.types[index],
         scores=scores[index].astype(np.float64),
-        speed=rotate_vectors_2d(pose, det.speed[index]),
-        accel=rotate_vectors_2d(pose, det.accel[index]),
+        speed=det.speed[index] @ rot.T,
+        accel=det.accel[index] @ rot.T,
         features=feats[index],
         index=index,
     )
+
+
+def _yaw_rotation(a_from_b: FloatArray) -> FloatArray:
+    """(2, 2) rotation by the yaw of a pose (what ``rotate_vectors_2d`` applies)."""
+    yaw = np.arctan2(a_from_b[1, 0], a_from_b[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
 
 
 def tracks_table(
@@ -234,15 +248,19 @@ def tracks_table(
     """
     m = len(boxes_world)
     vehicle_from_world = inverse_pose(frame.world_from_vehicle)
-    return BoxTable.from_columns(
-        TableKind.TRACKS,
-        np.full(m, frame.timestamp_micros, np.int64),
-        transform_boxes(vehicle_from_world, np.asarray(boxes_world).reshape(m, 7)),
-        types,
-        speed=rotate_vectors_2d(vehicle_from_world, np.asarray(speed_world).reshape(m, 2)),
-        accel=rotate_vectors_2d(vehicle_from_world, np.asarray(accel_world).reshape(m, 2)),
-        object_ids=object_ids,
-        scores=np.clip(np.asarray(scores, np.float32), 0.0, 1.0),
+    rot = _yaw_rotation(vehicle_from_world)
+    boxes = np.array(boxes_world, dtype=np.float64).reshape(m, 7)
+    boxes[:, :3] = boxes[:, :3] @ vehicle_from_world[:3, :3].T + vehicle_from_world[:3, 3]
+    boxes[:, 6] = wrap_angle(boxes[:, 6] + np.arctan2(rot[1, 0], rot[0, 0]))
+    # Built directly (not via from_columns): every row has the same timestamp, dtypes are known.
+    return BoxTable(
+        timestamps_micros=np.full(m, frame.timestamp_micros, np.int64),
+        boxes=boxes,
+        types=np.asarray(types, np.int8).reshape(m),
+        speed=np.asarray(speed_world, np.float64).reshape(m, 2) @ rot.T,
+        accel=np.asarray(accel_world, np.float64).reshape(m, 2) @ rot.T,
+        object_ids=np.asarray(object_ids, dtype=object).reshape(m),
+        scores=np.clip(np.asarray(scores, np.float32), 0.0, 1.0).reshape(m),
     )
 
 

@@ -42,6 +42,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 if sys.version_info >= (3, 11):
@@ -263,7 +264,7 @@ def ctra_predict(
     thm = th + 0.5 * om * dt
     d = v * dt + 0.5 * a * dt * dt
     c, s = np.cos(thm), np.sin(thm)
-    new = np.stack([x + d * c, y + d * s, wrap_angle(th + om * dt), v + a * dt, om, a], axis=1)
+    new = np.stack([x + d * c, y + d * s, _wrap(th + om * dt), v + a * dt, om, a], axis=1)
     m = len(state)
     jac = np.broadcast_to(np.eye(6), (m, 6, 6)).copy()
     jac[:, 0, 2], jac[:, 0, 3], jac[:, 0, 4], jac[:, 0, 5] = -d * s, dt * c, -d * s * dt / 2, c * dt**2 / 2
@@ -307,13 +308,99 @@ def kalman_update(
     idx = list(meas_idx)
     innov = measured - state[:, idx]
     if angle_col is not None:
-        innov[:, angle_col] = wrap_angle(innov[:, angle_col])
+        innov[:, angle_col] = _wrap(innov[:, angle_col])
     ph = cov[:, :, idx]  # (K, S, D) = P H^T
     s = ph[:, idx, :] + meas_var[:, :, None] * np.eye(len(idx))
     gain = ph @ np.linalg.inv(s)  # (K, S, D)
     state = state + np.einsum("ksd,kd->ks", gain, innov)
     cov = cov - gain @ ph.transpose(0, 2, 1)
     return state, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+@numba.njit(cache=True)
+def _axis_predict(state: np.ndarray, cov: np.ndarray, f3: np.ndarray, q3: np.ndarray,
+                  q: np.ndarray) -> None:
+    """In-place CA / CV prediction, one axis at a time.
+
+    With a diagonal measurement noise, per-axis process noise and a diagonal initial covariance
+    the x and y chains never correlate, so the (6, 6) covariance is two (3, 3) blocks on
+    ``(x, vx, ax)`` and ``(y, vy, ay)``; this works on those blocks (exactly what the dense
+    algebra gives, a fraction of the cost).
+
+    Args:
+        state: (M, 6) ``[x, y, vx, vy, ax, ay]``, updated in place.
+        cov: (M, 6, 6), updated in place.
+        f3: (3, 3) per-axis transition.
+        q3: (3, 3) per-axis unit process noise.
+        q: (M,) noise densities.
+    """
+    tmp = np.empty((3, 3))
+    blk = np.empty((3, 3))
+    for i in range(state.shape[0]):
+        for a in range(2):
+            s0, s1, s2 = state[i, a], state[i, a + 2], state[i, a + 4]
+            state[i, a] = f3[0, 0] * s0 + f3[0, 1] * s1 + f3[0, 2] * s2
+            state[i, a + 2] = f3[1, 0] * s0 + f3[1, 1] * s1 + f3[1, 2] * s2
+            state[i, a + 4] = f3[2, 0] * s0 + f3[2, 1] * s1 + f3[2, 2] * s2
+            for r in range(3):
+                for c in range(3):
+                    blk[r, c] = cov[i, a + 2 * r, a + 2 * c]
+            for r in range(3):
+                for c in range(3):
+                    tmp[r, c] = f3[r, 0] * blk[0, c] + f3[r, 1] * blk[1, c] + f3[r, 2] * blk[2, c]
+            for r in range(3):
+                for c in range(3):
+                    cov[i, a + 2 * r, a + 2 * c] = (tmp[r, 0] * f3[c, 0] + tmp[r, 1] * f3[c, 1]
+                                                    + tmp[r, 2] * f3[c, 2] + q[i] * q3[r, c])
+
+
+@numba.njit(cache=True)
+def _axis_update(state: np.ndarray, cov: np.ndarray, index: np.ndarray, measured: np.ndarray,
+                 var: np.ndarray) -> None:
+    """In-place CA / CV update of tracks ``index`` with measured centres (see _axis_predict).
+
+    Args:
+        state: (M, 6), updated in place.
+        cov: (M, 6, 6), updated in place.
+        index: (K,) updated tracks.
+        measured: (K, 2) measured centres.
+        var: (K,) measurement variance per axis.
+    """
+    gain = np.empty(3)
+    for k in range(len(index)):
+        i = index[k]
+        for a in range(2):
+            s = cov[i, a, a] + var[k]
+            for r in range(3):
+                gain[r] = cov[i, a + 2 * r, a] / s
+            innov = measured[k, a] - state[i, a]
+            for r in range(3):
+                state[i, a + 2 * r] += gain[r] * innov
+            p0 = np.empty(3)
+            for c in range(3):
+                p0[c] = cov[i, a, a + 2 * c]
+            for r in range(3):
+                for c in range(3):
+                    cov[i, a + 2 * r, a + 2 * c] -= gain[r] * p0[c]
+
+
+def _wrap(angle_rad: FloatArray) -> FloatArray:
+    """Fast wrap to [-pi, pi] for internal state (outputs go through ``wrap_angle``)."""
+    return np.remainder(angle_rad + np.pi, 2.0 * np.pi) - np.pi  # type: ignore[no-any-return]
+
+
+def flip_delta(yaw: FloatArray, reference: FloatArray) -> FloatArray:
+    """Signed difference ``yaw - reference`` after 180° flip correction.
+
+    Args:
+        yaw: (K,) headings, rad.
+        reference: (K,) reference headings, rad.
+
+    Returns:
+        (K,) differences in [-pi/2, pi/2]: a heading more than 90° off is turned by 180° first.
+    """
+    d = _wrap(yaw - reference)
+    return np.where(d > 0.5 * np.pi, d - np.pi, np.where(d < -0.5 * np.pi, d + np.pi, d))  # type: ignore[no-any-return]
 
 
 def flip_towards(yaw: FloatArray, reference: FloatArray) -> FloatArray:
@@ -326,8 +413,7 @@ def flip_towards(yaw: FloatArray, reference: FloatArray) -> FloatArray:
     Returns:
         (K,) headings within 90° of the reference, in [-pi, pi).
     """
-    flip = np.abs(wrap_angle(yaw - reference)) > 0.5 * np.pi
-    return wrap_angle(np.where(flip, yaw + np.pi, yaw))
+    return wrap_angle(reference + flip_delta(yaw, reference))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -351,6 +437,7 @@ class KalmanTracker:
             "q", "q_yaw", "r_pos", "r_yaw", "p0_vel", "p0_acc", "p0_omega", "giou_min", "max_dist",
             "mahalanobis_max", "smooth_size", "smooth_yaw", "align_speed")}
         self.life = Lifecycle(c.lifecycle)
+        self._axis_cache: tuple[float, FloatArray, FloatArray] | None = None
         self.reset()
 
     @classmethod
@@ -383,9 +470,11 @@ class KalmanTracker:
             self.state, self.cov = ctra_predict(self.state, self.cov, dt, q,
                                                 self._lookup["q_yaw"][types])
             return
-        f, q_unit = linear_transition(dt, self.config.motion_model)
-        self.state = self.state @ f.T
-        self.cov = f @ self.cov @ f.T + q[:, None, None] * q_unit
+        if self._axis_cache is None or self._axis_cache[0] != dt:
+            f, q_unit = linear_transition(dt, self.config.motion_model)
+            axis = np.array([0, 2, 4])
+            self._axis_cache = (dt, f[np.ix_(axis, axis)].copy(), q_unit[np.ix_(axis, axis)].copy())
+        _axis_predict(self.state, self.cov, self._axis_cache[1], self._axis_cache[2], q)
 
     def _xy(self) -> FloatArray:
         return self.state[:, :2]
@@ -409,32 +498,35 @@ class KalmanTracker:
 
     # -- association --------------------------------------------------------------------------
 
-    def _cost(self, track_idx: np.ndarray, det: WorldDetections, det_idx: np.ndarray
-              ) -> tuple[FloatArray, FloatArray]:
-        types = self.life.types[track_idx]
+    def _cost(self, det: WorldDetections, det_idx: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        """(M, D) costs of every track against detections ``det_idx``, and (M, 1) gates."""
+        types = self.life.types
         if self.config.association is AssociationMetric.GIOU:
-            cost = giou_cost(self._boxes()[track_idx], det.boxes[det_idx], types,
-                             det.types[det_idx], self._lookup["max_dist"][types])
+            cost = giou_cost(self._boxes(), det.boxes[det_idx], types, det.types[det_idx],
+                             self._lookup["max_dist"][types])
             gate = (1.0 - self._lookup["giou_min"][types])[:, None]
         else:
-            cost = mahalanobis_cost(self._innovation_cov()[track_idx], self._xy()[track_idx],
-                                    det.boxes[det_idx, :2], types, det.types[det_idx])
+            cost = mahalanobis_cost(self._innovation_cov(), self._xy(), det.boxes[det_idx, :2],
+                                    types, det.types[det_idx])
             gate = self._lookup["mahalanobis_max"][types][:, None]
         return cost, gate
 
     def _associate(self, det: WorldDetections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Two-stage association; returns matched tracks, their detections, unmatched high dets."""
         c = self.config
-        high = np.flatnonzero(det.scores >= c.high_score)
-        low = np.flatnonzero((det.scores >= c.low_score) & (det.scores < c.high_score))
-        all_tracks = np.arange(len(self.life))
-        cost, gate = self._cost(all_tracks, det, high)
-        a1 = assign(cost, self.life.types, det.types[high], gate)
+        usable = np.flatnonzero(det.scores >= c.low_score)
+        cost, gate = self._cost(det, usable)  # one cost matrix serves both stages
+        is_high = det.scores[usable] >= c.high_score
+        hi_cols = np.flatnonzero(is_high)
+        high = usable[hi_cols]
+        a1 = assign(cost[:, hi_cols], self.life.types, det.types[high], gate)
         tracks, dets = [a1.tracks], [high[a1.detections]]
-        if c.two_stage and len(low) and len(a1.unmatched_tracks):
+        lo_cols = np.flatnonzero(~is_high)
+        if c.two_stage and len(lo_cols) and len(a1.unmatched_tracks):
             rest = a1.unmatched_tracks
-            cost2, gate2 = self._cost(rest, det, low)
-            a2 = assign(cost2, self.life.types[rest], det.types[low], gate2)
+            low = usable[lo_cols]
+            a2 = assign(cost[np.ix_(rest, lo_cols)], self.life.types[rest], det.types[low],
+                        gate[rest])
             tracks.append(rest[a2.tracks])
             dets.append(low[a2.detections])
         return (np.concatenate(tracks), np.concatenate(dets), high[a1.unmatched_detections])
@@ -452,21 +544,21 @@ class KalmanTracker:
             meas = np.column_stack([boxes[:, :2], meas_yaw])
             var = np.column_stack([r_pos2, r_pos2, self._lookup["r_yaw"][types] ** 2])
             st, cv = kalman_update(self.state[ti], self.cov[ti], meas, (0, 1, 2), var, angle_col=2)
-            st[:, 2] = wrap_angle(st[:, 2])
+            st[:, 2] = _wrap(st[:, 2])
+            self.state[ti], self.cov[ti] = st, cv
         else:
-            var = np.column_stack([r_pos2, r_pos2])
-            st, cv = kalman_update(self.state[ti], self.cov[ti], boxes[:, :2], (0, 1), var)
-        self.state[ti], self.cov[ti] = st, cv
+            _axis_update(self.state, self.cov, ti.astype(np.int64),
+                         np.ascontiguousarray(boxes[:, :2]), r_pos2)
         w = self._lookup["smooth_size"][types]
         self.z[ti] += w * (boxes[:, 2] - self.z[ti])
         self.size[ti] += w[:, None] * (boxes[:, 3:6] - self.size[ti])
-        yaw_det = flip_towards(boxes[:, 6], self.yaw[ti])
         wy = self._lookup["smooth_yaw"][types]
-        self.yaw[ti] = wrap_angle(self.yaw[ti] + wy * wrap_angle(yaw_det - self.yaw[ti]))
+        self.yaw[ti] = _wrap(self.yaw[ti] + wy * flip_delta(boxes[:, 6], self.yaw[ti]))
 
     def _align_heading(self) -> None:
         speed, _ = self._motion()
-        fast = np.hypot(speed[:, 0], speed[:, 1]) > self._lookup["align_speed"][self.life.types]
+        align = self._lookup["align_speed"][self.life.types]
+        fast = speed[:, 0] ** 2 + speed[:, 1] ** 2 > align * align
         if fast.any():
             course = np.arctan2(speed[fast, 1], speed[fast, 0])
             self.yaw[fast] = flip_towards(self.yaw[fast], course)

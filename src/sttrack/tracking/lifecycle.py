@@ -62,6 +62,7 @@ class Lifecycle:
 
     Attributes:
         ids: (M,) int64 track ids (unique within a segment).
+        id_str: (M,) object array of the ids as str (what is written).
         types: (M,) int8 object types.
         scores: (M,) float64 track scores.
         hits: (M,) int64 number of updates (birth included).
@@ -77,6 +78,7 @@ class Lifecycle:
     def reset(self) -> None:
         """Drops every track and restarts the id counter and frame count."""
         self.ids = np.zeros(0, np.int64)
+        self.id_str = np.zeros(0, object)
         self.types = np.zeros(0, np.int8)
         self.scores = np.zeros(0, np.float64)
         self.hits = np.zeros(0, np.int64)
@@ -122,7 +124,9 @@ class Lifecycle:
         """
         b = len(types)
         start = len(self)
-        self.ids = np.concatenate([self.ids, self.next_id + np.arange(b, dtype=np.int64)])
+        new_ids = self.next_id + np.arange(b, dtype=np.int64)
+        self.ids = np.concatenate([self.ids, new_ids])
+        self.id_str = np.concatenate([self.id_str, new_ids.astype(str).astype(object)])
         self.next_id += b
         self.types = np.concatenate([self.types, np.asarray(types, np.int8)])
         self.scores = np.concatenate([self.scores, np.asarray(scores, np.float64)])
@@ -150,7 +154,7 @@ class Lifecycle:
             (M,) bool mask of the kept tracks, to apply to the tracker's own per-track arrays.
         """
         keep = self.alive()
-        for name in ("ids", "types", "scores", "hits", "misses", "age", "confirmed"):
+        for name in ("ids", "id_str", "types", "scores", "hits", "misses", "age", "confirmed"):
             setattr(self, name, getattr(self, name)[keep])
         return keep
 
@@ -160,4 +164,4 @@ class Lifecycle:
 
     def id_strings(self, index: np.ndarray) -> np.ndarray:
         """(K,) object array of str ids of the given tracks."""
-        return self.ids[index].astype(str).astype(object)  # type: ignore[no-any-return]
+        return self.id_str[index]  # type: ignore[no-any-return]

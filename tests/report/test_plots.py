@@ -110,4 +110,5 @@ def test_motp_by_speed_png(tmp_path):
 
 def test_id_colours_are_stable():
     assert plots.id_color("track-7") == plots.id_color("track-7")
-    assert len({plots.id_color(str(i)) for i in range(200)}) == 20
+    colors = {plots.id_color(str(i)) for i in range(200)}
+    assert len(colors) == 18 and not any(c[0] == c[1] == c[2] for c in colors)  # no greys

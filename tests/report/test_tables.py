@@ -21,10 +21,11 @@ def test_table_i_markdown_rows_are_percent_with_best_in_bold():
                         "Vehicle Mismatch↓ | Pedestrian S-MOTA↑ | Pedestrian MOTA↑ | Pedestrian FP↓ | "
                         "Pedestrian Miss↓ | Pedestrian Mismatch↓ |")
     assert lines[1] == "|:---|" + "---:|" * 10
-    assert lines[2] == ("| KF | 34.6 | 56.5 | 10.6 | 32.8 | **0.10** | 41.8 | 59.7 | **10.1** | **29.6** "
+    # Columns where both trackers tie (0.10, 29.6) mark nobody.
+    assert lines[2] == ("| KF | 34.6 | 56.5 | 10.6 | 32.8 | 0.10 | 41.8 | 59.7 | **10.1** | 29.6 "
                         "| 0.50 |")
-    assert lines[3] == ("| STT | **48.0** | **58.2** | **10.4** | **31.3** | **0.10** | **55.2** | "
-                        "**59.9** | 10.2 | **29.6** | **0.30** |")
+    assert lines[3] == ("| STT | **48.0** | **58.2** | **10.4** | **31.3** | 0.10 | **55.2** | "
+                        "**59.9** | 10.2 | 29.6 | **0.30** |")
     assert len(lines) == 4
 
 
@@ -45,6 +46,7 @@ def test_table_i_cell_formatting(value, key, shown):
     col = {"s_mota": 1, "mota": 2, "fp": 3, "miss": 4, "mismatch": 5}[key]
     assert row[col].strip(" |") == shown
     assert "**" not in table_i(res)  # one tracker: nothing to compare
+    assert "**" not in table_i({"A": res["A"], "B": res["A"]})  # all tie: nothing marked
 
 
 def test_cyclist_column_only_when_present_and_missing_class_is_a_dash():
@@ -65,8 +67,9 @@ def test_table_i_text_is_aligned_with_class_groups_and_stars():
     assert text[1].split() == ["Tracker", "S-MOTA↑", "MOTA↑", "FP↓", "Miss↓", "Mismatch↓"] * 1 + [
         "S-MOTA↑", "MOTA↑", "FP↓", "Miss↓", "Mismatch↓"]
     assert set(text[2]) == {"-", " "}
-    assert text[3].split() == ["KF", "34.6", "56.5", "10.6", "32.8", "0.10*", "41.8", "59.7", "10.1*",
-                               "29.6*", "0.50"]
+    assert text[3].split() == ["KF", "34.6", "56.5", "10.6", "32.8", "0.10", "41.8", "59.7", "10.1*",
+                               "29.6", "0.50"]
+    assert text[4].split()[1] == "48.0*"
     # Right-aligned numbers: every row ends at the same column.
     assert len({len(line) for line in text[1:]}) == 1
 

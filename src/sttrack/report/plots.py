@@ -45,8 +45,10 @@ GATE_M: dict[int, float] = {ObjectType.VEHICLE: 2.0, ObjectType.PEDESTRIAN: 1.0,
 """Centre-distance gate of the plotting association, per type (m)."""
 
 TRACKER_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
-# tab20 reordered so that neighbouring indices are distinct hues (dark shades, then light).
-_ID_COLORS = [matplotlib.colormaps["tab20"](i) for i in (*range(0, 20, 2), *range(1, 20, 2))]
+# tab20 without its greys (taken by the ground truth), reordered so that neighbouring indices
+# are distinct hues (dark shades, then light).
+_ID_COLORS = [matplotlib.colormaps["tab20"](i)
+              for i in (*range(0, 20, 2), *range(1, 20, 2)) if i not in (14, 15)]
 
 
 def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
@@ -69,7 +71,7 @@ def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
 
 def id_color(object_id: str) -> tuple[float, float, float, float]:
     """A stable colour per track id (the same id has the same colour in every figure and run)."""
-    return tuple(_ID_COLORS[zlib.crc32(str(object_id).encode()) % 20])  # type: ignore[return-value]
+    return tuple(_ID_COLORS[zlib.crc32(str(object_id).encode()) % len(_ID_COLORS)])  # type: ignore[return-value]
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:

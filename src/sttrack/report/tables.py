@@ -79,11 +79,13 @@ def _fmt_number(value: float | None, decimals: int) -> str:
 
 
 def _best_rows(values: Sequence[float | None], higher_is_better: bool) -> set[int]:
-    """Rows holding the best value of a column (ties all marked), none if fewer than 2 values."""
+    """Rows holding the best value of a column (ties all marked); none if < 2 values or all tie."""
     known = [(v, i) for i, v in enumerate(values) if v is not None]
     if len(known) < 2:
         return set()
     best = max(v for v, _ in known) if higher_is_better else min(v for v, _ in known)
+    if all(v == best for v, _ in known):
+        return set()  # everyone ties: marking all would say nothing
     return {i for v, i in known if v == best}
 
 

@@ -1,0 +1,247 @@
+"""Simulated WOD-like segments: world, traffic, sensor and detector put together (DESIGN §6).
+
+A segment is simulated in the map frame of :mod:`~sttrack.data.simulate.world` for a burn-in of
+``BURN_IN_S`` seconds (so queues at the signal and gaps in traffic are already realistic at the
+first frame) plus ``config.frames`` recorded frames. Poses place the map at a random position and
+orientation of the world frame. Labels are the objects within ``range_m`` of the ego, in the vehicle
+frame of each frame, with ground-relative velocity and acceleration (exact derivatives of the
+trajectories) expressed along the vehicle axes.
+
+Randomness: the scene seed gives three independent streams (world, sensor, detector), so the
+world and labels of a seed are identical for every detector profile.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sttrack.commands._common import parallel_map
+from sttrack.data.io import BoxTable, DatasetFolder, Segment
+from sttrack.data.schema import TableKind
+from sttrack.data.simulate import agents, sensor, world
+from sttrack.data.simulate.config import PROFILE_NAMES, DetectorProfile, SimConfig
+from sttrack.data.simulate.detector import ObjectGrid, detect
+from sttrack.errors import InputError
+from sttrack.geometry.transforms import make_pose, wrap_angle
+
+BURN_IN_S = 10.0
+OCCLUDER_MARGIN_M = 8.0
+
+
+def scene_seed(seed: int, index: int) -> int:
+    """The seed of scene ``index`` of a dataset simulated with ``seed``."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1, np.uint64)[0])
+
+
+def segment_name(seed: int, index: int) -> str:
+    """Name of scene ``index`` of a dataset simulated with ``seed`` (unique across seeds)."""
+    return f"sim-s{seed}-{index:04d}"
+
+
+def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotates (T, A, 2) vectors by -yaw (T,) (map frame -> vehicle frame)."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
+    """Simulates one segment; pure and deterministic in (name, seed, config).
+
+    Args:
+        name: segment name written in every row.
+        seed: scene seed (see :func:`scene_seed`).
+        config: world and detector configuration.
+
+    Returns:
+        The segment with labels, detections (with ``features`` and ``sim_*`` diagnostic columns)
+        and poses.
+    """
+    cfg = config
+    frames = cfg.frames
+    dt = cfg.dt_s
+    burn = int(round(BURN_IN_S / dt))
+    steps = burn + frames
+    ss_world, ss_sensor, ss_det = np.random.SeedSequence(seed).spawn(3)
+    rng = np.random.default_rng(ss_world)
+
+    roads = world.build_road_map(rng, cfg, steps * dt)
+    signal, green_left = roads.signal_states(steps, dt)
+    ego_v = rng.uniform(*cfg.ego_speed_mps)
+    x_e = -(rng.uniform(*cfg.ego_start_before_m) + 0.75 * ego_v * BURN_IN_S)
+    ego = world.ego_path(rng, cfg, roads, x_e)
+    ego.v_des[:] = ego_v
+    ego.v_init[:] = ego_v * 0.8
+    reach = 15.0 * (steps * dt)  # farthest a vehicle travels
+    regions = np.array([
+        [x_e - 150.0, x_e + 60.0 + reach],
+        [-(2.0 * reach + 100.0), 150.0],
+        [-(x_e + 2.0 * reach + 150.0), -(x_e - 150.0)],
+        [-(2.0 * reach + 100.0), 150.0],
+    ])
+    movers = world.moving_vehicles(rng, cfg, roads, regions)
+    # keep the ego's spawn point free
+    same_lane = (movers.approach == 0) & (np.abs(movers.p0[:, 1] - ego.p0[0, 1]) < 0.5)
+    movers_keep = ~(same_lane & (np.abs(movers.p0[:, 0] - x_e) < 25.0))
+    movers = world.VehiclePaths(**{k: v[movers_keep] for k, v in vars(movers).items()})
+    bikes = world.cyclists(rng, cfg, roads, regions)
+    x_lo, x_hi = x_e - 120.0, x_e + 0.75 * ego_v * BURN_IN_S + 20.0 * frames * dt + 120.0
+    parked = world.parked_vehicles(rng, cfg, roads, (x_lo, x_hi), (-250.0, 250.0),
+                                   (x_e + 0.75 * ego_v * BURN_IN_S - 40.0, x_hi - 100.0))
+    x_start = x_e + 0.75 * ego_v * BURN_IN_S
+    pulls, pulled = world.pullouts(rng, cfg, roads, parked, (x_start + 15.0, x_start + 160.0),
+                                   burn, frames)
+    keep_parked = np.ones(len(parked), bool)
+    keep_parked[pulled] = False
+    parked = world.StaticObjects(**{k: v[keep_parked] for k, v in vars(parked).items()})
+    peds = world.walkers(rng, cfg, roads, (x_lo, x_hi), (-220.0, 220.0))
+
+    ped_states = agents.simulate_walkers(peds, green_left, dt)
+    vehicles = world.VehiclePaths.concat([ego, movers, bikes, pulls])
+    veh_states = agents.simulate_vehicles(vehicles, signal, ped_states[..., :2], dt)
+    ped_states = ped_states[burn:]
+    veh_states = veh_states[burn:]
+
+    # ego poses: map frame placed at a random pose of the world
+    ego_state = veh_states[:, 0]
+    ego_xy, ego_yaw = ego_state[:, :2], ego_state[:, 2]
+    world_from_map = make_pose(rng.uniform(-5000, 5000), rng.uniform(-5000, 5000),
+                               rng.uniform(-np.pi, np.pi))
+    c, s = np.cos(ego_yaw), np.sin(ego_yaw)
+    map_from_vehicle = np.zeros((frames, 4, 4))
+    map_from_vehicle[:, 0, 0], map_from_vehicle[:, 0, 1] = c, -s
+    map_from_vehicle[:, 1, 0], map_from_vehicle[:, 1, 1] = s, c
+    map_from_vehicle[:, 2, 2] = map_from_vehicle[:, 3, 3] = 1.0
+    map_from_vehicle[:, 0, 3], map_from_vehicle[:, 1, 3] = ego_xy[:, 0], ego_xy[:, 1]
+    poses = world_from_map[None] @ map_from_vehicle
+
+    # every object on one frames x objects grid (map frame): moving, parked, pedestrians
+    n_park = len(parked)
+    n_ped = len(peds)
+    static_state = np.zeros((frames, n_park, 7))
+    static_state[:, :, 0:2] = parked.xy[None]
+    static_state[:, :, 2] = parked.heading[None]
+    state = np.concatenate([veh_states[:, 1:], static_state, ped_states], axis=1)
+    sizes = np.concatenate([
+        np.stack([vehicles.length[1:], vehicles.width[1:], vehicles.height[1:]], 1),
+        np.stack([parked.length, parked.width, parked.height], 1),
+        np.stack([peds.length, peds.width, peds.height], 1),
+    ]).reshape(-1, 3)
+    cls = np.concatenate([np.where(vehicles.kind[1:] == world.KIND_CYCLIST, 2, 0),
+                          np.zeros(n_park, np.int64), np.ones(n_ped, np.int64)]).astype(np.int64)
+    prefix = np.array(["V", "P", "C"])[cls]
+    ids = np.char.add(prefix, np.char.zfill(np.arange(len(cls)).astype(str), 4)).astype(object)
+
+    rel = state[..., :2] - ego_xy[:, None, :]
+    xy_v = _rotate(ego_yaw, rel)
+    boxes = np.empty((frames, len(cls), 7))
+    boxes[..., 0:2] = xy_v
+    boxes[..., 2] = 0.5 * sizes[None, :, 2]
+    boxes[..., 3:6] = sizes[None]
+    boxes[..., 6] = wrap_angle(state[..., 2] - ego_yaw[:, None])
+    speed = _rotate(ego_yaw, state[..., 3:5])
+    accel = _rotate(ego_yaw, state[..., 5:7])
+    range_m = np.hypot(xy_v[..., 0], xy_v[..., 1])
+    labelled = range_m <= cfg.range_m
+
+    vis, dtheta, width_rad = sensor.visibility(boxes, range_m <= cfg.range_m + OCCLUDER_MARGIN_M,
+                                               cfg.occlusion_bins, cfg.sensor_height_m)
+    rng_sensor = np.random.default_rng(ss_sensor)
+    reflectivity = np.exp(rng_sensor.normal(0.0, 0.3, len(cls)))
+    points = sensor.point_counts(rng_sensor, range_m, width_rad, sizes[:, 2], vis, reflectivity,
+                                 cfg.points_coef)
+    points = np.where(labelled, points, 0)
+
+    timestamps = cfg.timestamp_base_micros + np.arange(frames, dtype=np.int64) * int(round(dt * 1e6))
+    t_idx, a_idx = np.nonzero(labelled)
+    types = np.asarray([1, 2, 4], np.int8)[cls]
+    labels = BoxTable.from_columns(
+        TableKind.LABELS, timestamps[t_idx], boxes[t_idx, a_idx], types[a_idx],
+        speed=speed[t_idx, a_idx], accel=accel[t_idx, a_idx], object_ids=ids[a_idx],
+        num_lidar_points=points[t_idx, a_idx], difficulty=np.zeros(len(t_idx), np.int8),
+        extra={"sim_visibility": vis[t_idx, a_idx].astype(np.float32)},
+    )
+
+    grid = ObjectGrid(boxes=boxes, speed=speed, accel=accel, labelled=labelled, points=points,
+                      visibility=vis, dtheta=dtheta, cls=cls, object_ids=ids)
+    det = detect(np.random.default_rng(ss_det), grid, cfg.detector, poses, cfg.range_m)
+    detections = BoxTable.from_columns(
+        TableKind.DETECTIONS, timestamps[det.frame], det.boxes, det.types, speed=det.speed,
+        accel=det.accel, scores=det.scores, features=det.features,
+        feature_dim=cfg.detector.feature_dim,
+        extra={
+            "sim_object_id": det.object_ids.astype(str).astype(object),
+            "sim_false_positive": det.source >= 2,
+            "sim_source": det.source,
+        },
+    )
+    return Segment(name=name, timestamps_micros=timestamps, world_from_vehicle=poses,
+                   detections=detections, labels=labels)
+
+
+def _simulate_and_write(task: tuple[str, int, SimConfig, str]) -> str:
+    name, seed, config, root = task
+    DatasetFolder(root).write_segment(simulate_segment(name, seed, config))
+    return name
+
+
+def simulate_dataset(out: str | Path, scenes: int, frames: int = 200, seed: int = 0,
+                     detector: str | None = "strong", workers: int = 1, progress: bool = True,
+                     config: SimConfig | None = None) -> list[str]:
+    """Simulates a dataset folder of ``scenes`` segments named ``sim-s{seed}-{i:04d}``.
+
+    Scene ``i`` is seeded from ``np.random.SeedSequence([seed, i])``, so splits simulated with
+    different seeds combine without name clashes, and identical arguments give identical bytes.
+    The folder appears complete or not at all (written to a temporary sibling, then renamed).
+
+    Args:
+        out: output folder; must be absent or empty.
+        scenes: number of segments (>= 1).
+        frames: frames per segment (>= 1), 10 Hz.
+        seed: dataset seed (>= 0).
+        detector: detector profile name (``strong`` or ``weak``); None keeps ``config``'s.
+        workers: parallel processes (>= 1).
+        progress: show a progress bar on stderr.
+        config: world configuration (default: :class:`SimConfig` defaults); ``frames`` (and
+            ``detector`` unless None) override it.
+
+    Returns:
+        The segment names, in order.
+
+    Raises:
+        InputError: for bad arguments or a non-empty output folder.
+    """
+    for what, value, lo in (("scenes", scenes, 1), ("frames", frames, 1), ("workers", workers, 1),
+                            ("seed", seed, 0)):
+        if not isinstance(value, (int, np.integer)) or value < lo:
+            raise InputError(f"{what} must be an integer >= {lo}, got {value!r}")
+    if detector is not None and detector not in PROFILE_NAMES:
+        raise InputError(f"unknown detector profile {detector!r}; choose one of "
+                         f"{', '.join(PROFILE_NAMES)}")
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError("output folder exists and is not empty; choose a new one or remove it",
+                         path=out)
+    cfg = (config if config is not None else SimConfig()).replace(frames=int(frames))
+    if detector is not None:
+        cfg = cfg.replace(detector=DetectorProfile.named(detector))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    names = [segment_name(seed, i) for i in range(scenes)]
+    tasks = [(names[i], scene_seed(seed, i), cfg, str(tmp)) for i in range(scenes)]
+    try:
+        for _ in tqdm(parallel_map(_simulate_and_write, tasks, workers), total=scenes,
+                      desc="simulate", unit="segment", disable=not progress, file=None):
+            pass
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return names

@@ -19,11 +19,10 @@ from scipy.optimize import linear_sum_assignment
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from tracking.synth import segment_from_world, trajectory  # noqa: E402
-
 from sttrack.geometry.iou import giou_3d  # noqa: E402
 from sttrack.tracking.base import detections_in_world  # noqa: E402
-from sttrack.tracking.kalman import KalmanTracker, linear_transition  # noqa: E402
+from sttrack.tracking.kalman import KalmanTracker, MotionModel, linear_transition  # noqa: E402
+from tracking.synth import segment_from_world, trajectory  # noqa: E402
 
 
 def scene(frames: int, objects: int, clutter: int, seed: int = 0):
@@ -84,8 +83,6 @@ class NaiveKF:
                                     "p": np.diag([0.09, 0.09, 100, 100, 9, 9]), "box": det.boxes[j]})
         self.tracks = self.tracks[-100:]
 
-
-from sttrack.tracking.kalman import MotionModel  # noqa: E402
 
 _CA = MotionModel.CA
 

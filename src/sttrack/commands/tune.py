@@ -1,0 +1,84 @@
+"""``sttrack tune``: search the Kalman-filter tracker's parameters on a labelled training split."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from pathlib import Path
+
+import click
+
+from sttrack.commands._common import write_json_atomic
+from sttrack.data.io import DatasetFolder
+
+
+@click.command("tune", context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--data", type=click.Path(path_type=Path), required=True, metavar="DIR",
+              help="Labelled dataset folder of the TRAINING split (never the validation split).")
+@click.option("--out", type=click.Path(path_type=Path), required=True, metavar="FILE.toml",
+              help="Config to write: [kf] and [state-head] tables with the best parameters.")
+@click.option("--start", "start_path", type=click.Path(path_type=Path), default=None,
+              metavar="FILE.toml", help="Initial config (default: the shipped kf.toml).")
+@click.option("--segments", "max_segments", type=click.IntRange(min=1), default=None,
+              help="Use only the first N segments (name order).")
+@click.option("--rounds", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Coordinate-descent passes over the parameters.")
+@click.option("--keys", default=None, metavar="K1,K2,...",
+              help="Tune only these dotted keys (e.g. vehicle.q,lifecycle.min_hits).")
+@click.option("--level", type=click.Choice(["1", "2"]), default="2", show_default=True,
+              help="Difficulty level of the objective.")
+@click.option("--log", "log_path", type=click.Path(path_type=Path), default=None,
+              metavar="FILE.json", help="Write every trial (key, value, objective, metrics).")
+def tune(data: Path, out: Path, start_path: Path | None, max_segments: int | None, rounds: int,
+         keys: str | None, level: str, log_path: Path | None) -> None:
+    """Tune the kf tracker to maximise mean (MOTA + S-MOTA) / 2 over classes."""
+    from tqdm import tqdm
+
+    from sttrack.tracking.kalman import KalmanConfig, load_section, packaged_config_path, to_toml
+    from sttrack.tracking.tuning import tune as run_tune
+
+    folder = DatasetFolder(data)
+    names = folder.segment_names()
+    if not folder.has_labels:
+        from sttrack.errors import InputError
+
+        raise InputError("tuning needs labels (no labels/ sub-folder)", path=data)
+    names = names[:max_segments] if max_segments else names
+    where = str(start_path or packaged_config_path())
+    start = KalmanConfig.from_dict(load_section(start_path, "kf"), where=where)
+    key_list = [k.strip() for k in keys.split(",") if k.strip()] if keys else None
+    segments = [folder.read_segment(n) for n in tqdm(names, desc="read", unit="seg")]
+    bar = tqdm(desc="tune", unit="trial")
+
+    best = [float("-inf")]
+
+    def report(trial, elapsed):  # type: ignore[no-untyped-def]
+        if trial.kept:
+            best[0] = trial.objective
+        bar.update(1)
+        bar.set_postfix_str(f"best {best[0]:.4f}, last {trial.key}={trial.value}")
+
+    config, trials = run_tune(start, segments, rounds=rounds, keys=key_list, level=int(level),
+                              progress=report)
+    bar.close()
+    final = max((t for t in trials if t.kept), key=lambda t: t.objective)
+    lines = [
+        "Kalman-filter tracker config written by `sttrack tune`.",
+        f"Tuned on {len(segments)} segment(s) of {data} ({names[0]} .. {names[-1]}), "
+        f"LEVEL_{level}, {len(trials)} trials, {rounds} round(s).",
+        "Objective: mean over classes of (MOTA + S-MOTA) / 2 = " f"{final.objective:.4f}.",
+        *[f"  {c}: MOTA {m['mota']:.4f}  S-MOTA {m['s_mota']:.4f}" for c, m in final.metrics.items()],
+        "[state-head] shares the association and life cycle of [kf] (only reported motion differs).",
+    ]
+    text = to_toml({"kf": config.to_dict(), "state-head": config.to_dict()}, header="\n".join(lines))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, out)
+    if log_path is not None:
+        write_json_atomic(log_path, [dataclasses.asdict(t) for t in trials])
+    for c, m in final.metrics.items():
+        click.echo(f"{c:10s} MOTA {m['mota']:.4f}  S-MOTA {m['s_mota']:.4f}", err=True)
+    click.echo(f"objective {final.objective:.4f} -> {out}", err=True)

@@ -1,0 +1,149 @@
+"""``sttrack eval`` end to end on tiny folders, including every bad-input rule."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from sttrack.cli import main
+from sttrack.data.io import BoxTable, DatasetFolder, write_table
+from sttrack.data.schema import TableKind
+from sttrack.metrics import evaluate_folder
+
+
+def _tracks_from_labels(labels: BoxTable, **changes) -> BoxTable:
+    t = BoxTable.from_columns(TableKind.TRACKS, labels.timestamps_micros, labels.boxes,
+                              labels.types, speed=labels.speed, accel=labels.accel,
+                              object_ids=[f"trk-{i}" for i in labels.object_ids],
+                              scores=np.full(len(labels), 0.8, np.float32))
+    return dataclasses.replace(t, **changes)
+
+
+@pytest.fixture()
+def folders(tiny_dataset, tmp_path):
+    data = DatasetFolder(tiny_dataset)
+    tracks = tmp_path / "tracks"
+    for name in data.segment_names():
+        seg = data.read_segment(name)
+        write_table(tracks / f"{name}.parquet", TableKind.TRACKS, name,
+                    _tracks_from_labels(seg.labels))
+    return data, tracks
+
+
+def _eval(capsys, data, tracks, *extra):
+    try:
+        code = main(["eval", "--data", str(data.root), "--tracks", str(tracks), "--no-progress",
+                     *extra])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_eval_writes_design_json_and_tables(folders, capsys, tmp_path):
+    data, tracks = folders
+    path = tmp_path / "m.json"
+    code, out, _ = _eval(capsys, data, tracks, "--json", str(path))
+    assert code is None
+    result = json.loads(path.read_text())
+    assert result["level"] == 2
+    assert set(result["classes"]) == {"vehicle", "pedestrian"}
+    car = result["classes"]["vehicle"]
+    assert car["num_objects_gt"] == 7 and car["mota"] == 1.0 and car["idf1"] == 1.0
+    assert "Table I" in out and "Table II" in out and "vehicle" in out
+    # Level 1 drops the 3-point pedestrian gts only when they are unmatched: here all match.
+    code, _, _ = _eval(capsys, data, tracks, "--json", str(path), "--level", "1")
+    assert json.loads(path.read_text())["classes"]["pedestrian"]["num_objects_gt"] == 7
+
+
+def test_eval_is_deterministic_and_workers_agree(folders, capsys, tmp_path):
+    data, tracks = folders
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    _eval(capsys, data, tracks, "--json", str(a))
+    _eval(capsys, data, tracks, "--json", str(b), "--workers", "2")
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_missing_tracks_file_warns_once_and_counts_misses(folders, capsys, tmp_path):
+    data, tracks = folders
+    (tracks / "seg1.parquet").unlink()
+    path = tmp_path / "m.json"
+    code, _, err = _eval(capsys, data, tracks, "--json", str(path))
+    assert code is None
+    assert err.count("warning") == 1 and "seg1" in err
+    car = json.loads(path.read_text())["classes"]["vehicle"]
+    assert car["miss"] == pytest.approx(4 / 7)
+
+
+def _write_raw(path, table: pa.Table):
+    pq.write_table(table, path)
+
+
+BAD = [
+    ("tracks for a segment absent from the labels", "extra", "no labels"),
+    ("nan box", "nan", "column 'center_y', row 1"),
+    ("inf box", "inf", "column 'height', row 0"),
+    ("score above 1", "score", "column 'score', row 2"),
+    ("tracks file not in the schema", "schema", "column 'segment'"),
+    ("duplicate gt ids", "dup_gt", "column 'object_id'"),
+    ("track timestamp not a frame", "ts", "column 'timestamp_micros', row 0"),
+]
+
+
+@pytest.mark.parametrize(("kind", "message"), [b[1:] for b in BAD], ids=[b[0] for b in BAD])
+def test_bad_input_is_one_line_error(folders, capsys, kind, message):
+    data, tracks = folders
+    seg = data.read_segment("seg0")
+    trk = _tracks_from_labels(seg.labels)
+    target = tracks / "seg0.parquet"
+    if kind == "extra":
+        target = tracks / "elsewhere.parquet"
+        write_table(target, TableKind.TRACKS, "elsewhere", trk)
+    elif kind in ("nan", "inf"):
+        boxes = trk.boxes.copy()
+        if kind == "nan":
+            boxes[1, 1] = np.nan
+        else:
+            boxes[0, 5] = np.inf
+        write_table(target, TableKind.TRACKS, "seg0", dataclasses.replace(trk, boxes=boxes))
+    elif kind == "score":
+        scores = trk.scores.copy()
+        scores[2] = 1.5
+        write_table(target, TableKind.TRACKS, "seg0", dataclasses.replace(trk, scores=scores))
+    elif kind == "schema":
+        _write_raw(target, pa.table({"foo": [1, 2]}))
+    elif kind == "dup_gt":
+        lab = seg.labels
+        ids = lab.object_ids.copy()
+        ids[1] = ids[0]  # same frame: both rows of the first timestamp
+        write_table(data.path(TableKind.LABELS, "seg0"), TableKind.LABELS, "seg0",
+                    dataclasses.replace(lab, object_ids=ids))
+    elif kind == "ts":
+        write_table(target, TableKind.TRACKS, "seg0", dataclasses.replace(
+            trk, timestamps_micros=trk.timestamps_micros + 1))
+    code, out, err = _eval(capsys, data, tracks)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sttrack: error:")
+    assert message in lines[0]
+    assert "Traceback" not in err
+
+
+def test_library_folder_api_matches_cli(folders, capsys, tmp_path):
+    data, tracks = folders
+    path = tmp_path / "m.json"
+    _eval(capsys, data, tracks, "--json", str(path))
+    result = evaluate_folder(data.root, tracks, progress=False)
+    assert json.loads(path.read_text()) == json.loads(json.dumps(result.to_json()))
+    assert result.num_segments == 2
+
+
+def test_help(capsys):
+    assert main(["eval", "--help"]) is None
+    out = capsys.readouterr().out
+    assert "--tracks" in out and "--workers" in out and "--json" in out

@@ -335,7 +335,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     rem_c = np.empty(max_e, np.int64)
     rem_w = np.empty(max_e)
     rem_e = np.empty(max_e, np.int64)
-    loc_edge = np.empty(max_e, np.int64)
+    loc_edge = np.empty(max_g, np.int64)  # per local gt row (match_edge of sparse_max_matching)
     for f in range(n_frames):
         g0 = gt_off[f]
         ng = gt_off[f + 1] - g0

@@ -419,3 +419,98 @@ def test_score_is_float32_on_the_wire():
     obj = fx.decode_fields(fx.decode_fields(encode_objects("s", tracks))[0][2])
     assert obj[1][:2] == (2, 5)
     assert obj[1][2] == struct.unpack("<f", struct.pack("<f", 0.1))[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# the compiled decoder agrees with protobuf
+
+
+def _random_objects(rng: np.random.Generator, n: int) -> bytes:
+    """Objects with random presence of every field, interleaved segments and unknown fields."""
+    parts = []
+    for _ in range(n):
+        obj = wproto.Object()
+        if rng.random() < 0.95:
+            obj.context_name = str(rng.choice(["segA", "segB", "ségC"]))
+        if rng.random() < 0.95:
+            obj.frame_timestamp_micros = int(rng.integers(-5, 2**62))
+        if rng.random() < 0.95:
+            obj.score = float(rng.random())
+        label = obj.object
+        if rng.random() < 0.95:
+            for f in ("center_x", "center_y", "center_z", "width", "length", "height", "heading"):
+                if rng.random() < 0.9:
+                    setattr(label.box, f, float(rng.normal(0, 10)))
+        if rng.random() < 0.7:
+            for f in ("speed_x", "speed_y", "accel_x", "accel_y"):
+                if rng.random() < 0.6:
+                    setattr(label.metadata, f, float(rng.normal()))
+        if rng.random() < 0.9:
+            label.type = int(rng.integers(0, 5))
+        if rng.random() < 0.5:
+            label.id = "id-" + str(rng.integers(100))
+        data = obj.SerializeToString()
+        if rng.random() < 0.3:  # unknown fields: Object.camera_name (6), Box.speed_z-like (8)
+            data += fx.f_varint(6, 3) + fx.f_bytes(1, fx.f_double(8, 1.5) + fx.f_double(4, 2.5))
+        if rng.random() < 0.2:  # a repeated scalar: the last value wins
+            data += fx.f_float(2, 0.125)
+        parts.append(fx.f_bytes(1, data))
+    return b"".join(parts)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_decoder_matches_protobuf(seed, tmp_path):
+    from sttrack.data.waymo import v1, wire
+
+    data = _random_objects(np.random.default_rng(seed), 60)
+    fast = wire.decode_objects(data)
+    assert fast is not None
+    ref = v1.decode_columns(data, tmp_path / "x.bin", fast=False)
+    assert fast.keys() == ref.keys()
+    for key in fast:
+        np.testing.assert_array_equal(fast[key], ref[key], err_msg=key)
+    assert (fast["present"] != wire.HAS_CONTEXT | wire.HAS_TS | wire.HAS_SCORE | wire.HAS_BOX).any()
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        pytest.param(fx.f_bytes(1, fx.f_varint(2, 7)), id="score with a varint wire type"),
+        pytest.param(fx.f_bytes(1, fx.f_bytes(1, fx.f_bytes(1, fx.f_float(4, 1.0)))),
+                     id="box width as a float"),
+        pytest.param(fx.encode_object("s", 1, {"width": 1.0}, 1, 0.5)[:-1], id="truncated"),
+        pytest.param(b"\x0b\x0c", id="group wire type"),
+    ],
+)
+def test_compiled_decoder_defers_to_protobuf_on_odd_encodings(data, tmp_path):
+    from sttrack.data.waymo import v1, wire
+
+    assert wire.decode_objects(data) is None
+    path = tmp_path / "odd.bin"
+    path.write_bytes(data)
+    try:
+        ref = v1.decode_columns(data, path, fast=False)
+    except InputError as exc:
+        with pytest.raises(InputError) as info:
+            read_objects(path)
+        assert str(info.value) == str(exc)
+    else:
+        got = v1.decode_columns(data, path)
+        for key in ref:
+            np.testing.assert_array_equal(got[key], ref[key])
+
+
+def test_fast_and_protobuf_readers_give_the_same_tables(detections_bin):
+    fast = read_objects(detections_bin)
+    slow = read_objects(detections_bin, fast=False)
+    for name in fast:
+        for attr in ("timestamps_micros", "boxes", "types", "scores", "speed", "accel"):
+            np.testing.assert_array_equal(getattr(fast[name], attr), getattr(slow[name], attr))
+
+
+def test_enum_value_outside_the_waymo_enum_is_reported(tmp_path):
+    path = tmp_path / "t.bin"
+    path.write_bytes(fx.encode_object("s", 1, _det_box(CAR), 9, 0.5))
+    with pytest.raises(InputError, match="unknown object type 9") as info:
+        read_objects(path)
+    assert (info.value.column, info.value.row) == ("object.type", 0)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Iterable, Mapping
+from operator import attrgetter, methodcaller
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from google.protobuf.message import DecodeError
 
 from sttrack.data.io import BoxTable
 from sttrack.data.schema import TableKind
-from sttrack.data.waymo import proto
+from sttrack.data.waymo import proto, wire
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import wrap_angle
 from sttrack.types import ObjectType
@@ -85,32 +86,81 @@ def _locate_corruption(data: bytes) -> str:
     return "not a valid Waymo v1 Objects protobuf"
 
 
-def _parse(path: Path) -> list:
+def _read_bytes(path: Path) -> bytes:
     try:
-        data = path.read_bytes()
+        return path.read_bytes()
     except FileNotFoundError:
         raise InputError("file not found", path=path) from None
     except IsADirectoryError:
         raise InputError("is a folder, expected a Waymo v1 Objects .bin file", path=path) from None
+
+
+def _columns_protobuf(data: bytes, path: Path) -> dict[str, np.ndarray]:
+    """The columns of :func:`wire.decode_objects`, through the protobuf package (reference)."""
     try:
         message = proto.Objects.FromString(data)
     except DecodeError:
         raise InputError(_locate_corruption(data), path=path) from None
-    if data and not len(message.objects):
+    objects = list(message.objects)
+    n = len(objects)
+    # attrgetter / methodcaller make each per-object access one C call.
+    labels = list(map(attrgetter("object"), objects))
+    present = np.zeros(n, np.int64)
+    for bit, holder, name in ((wire.HAS_CONTEXT, objects, "context_name"),
+                              (wire.HAS_TS, objects, "frame_timestamp_micros"),
+                              (wire.HAS_SCORE, objects, "score"), (wire.HAS_BOX, labels, "box")):
+        present |= bit * np.fromiter(map(methodcaller("HasField", name), holder), bool, n)
+    motion = np.full((n, 4), np.nan)
+    has_meta = np.fromiter(map(methodcaller("HasField", "metadata"), labels), bool, n)
+    column_of = {proto.Metadata.DESCRIPTOR.fields_by_name[f].number: j
+                 for j, f in enumerate(_MOTION_FIELDS)}
+    for i in np.flatnonzero(has_meta).tolist():  # ListFields lists only the fields that are set
+        for fd, value in labels[i].metadata.ListFields():
+            if fd.number in column_of:
+                motion[i, column_of[fd.number]] = value
+    contexts = np.empty(n, dtype=object)
+    contexts[:] = list(map(attrgetter("context_name"), objects))
+    return {
+        "context_name": contexts,
+        "frame_timestamp_micros": np.fromiter(map(attrgetter("frame_timestamp_micros"), objects),
+                                              np.int64, n),
+        "score": np.fromiter(map(attrgetter("score"), objects), np.float32, n),
+        "type": np.fromiter(map(attrgetter("type"), labels), np.int64, n),
+        "boxes": np.array(list(map(attrgetter(*(f"box.{f}" for f in _BOX_FIELDS)), labels)),
+                          dtype=np.float64).reshape(n, 7),
+        "motion": motion,
+        "present": present,
+    }
+
+
+def decode_columns(data: bytes, path: Path, fast: bool = True) -> dict[str, np.ndarray]:
+    """Decodes ``Objects`` bytes into columns: the compiled decoder, else protobuf.
+
+    Args:
+        data: the file's bytes.
+        path: the file, for error messages.
+        fast: try :func:`wire.decode_objects` first (False: protobuf only, the reference).
+    """
+    columns = wire.decode_objects(data) if fast else None
+    if columns is None:
+        columns = _columns_protobuf(data, path)
+    if data and not len(columns["type"]):
         raise InputError("holds no Object (not a Waymo v1 Objects file?)", path=path)
-    return list(message.objects)
+    return columns
 
 
 def _bad(mask: np.ndarray) -> int | None:
     return int(np.flatnonzero(mask)[0]) if mask.any() else None
 
 
-def read_objects(path: str | Path, return_rows: bool = False) -> Any:
+def read_objects(path: str | Path, return_rows: bool = False, fast: bool = True) -> Any:
     """Reads a v1 ``Objects`` binary as detections tables, one per ``context_name``.
 
     Args:
         path: the ``.bin`` file.
         return_rows: also return, per segment, the (R,) index in the file of each table row.
+        fast: decode with the compiled decoder where it can (False: protobuf only; the
+            results are the same, tests check it).
 
     Returns:
         Detections per segment name (sorted by name), rows sorted by timestamp, file order kept
@@ -123,37 +173,23 @@ def read_objects(path: str | Path, return_rows: bool = False) -> Any:
             a score outside [0, 1]; names the file, the field and the object's index.
     """
     path = Path(path)
-    objects = _parse(path)
-    n = len(objects)
-    labels = [o.object for o in objects]
-    box_msgs = [label.box for label in labels]
-    meta_msgs = [label.metadata for label in labels]
-    contexts = np.array([o.context_name for o in objects], dtype=object)
-    ts = np.fromiter((o.frame_timestamp_micros for o in objects), np.int64, n)
-    scores = np.fromiter((o.score for o in objects), np.float32, n)
-    types = np.fromiter((label.type for label in labels), np.int64, n)
-    has = {
-        "context_name": np.fromiter((o.HasField("context_name") for o in objects), bool, n),
-        "frame_timestamp_micros": np.fromiter(
-            (o.HasField("frame_timestamp_micros") for o in objects), bool, n),
-        "score": np.fromiter((o.HasField("score") for o in objects), bool, n),
-        "object.box": np.fromiter((label.HasField("box") for label in labels), bool, n),
-    }
-    for name, present in has.items():
-        if (r := _bad(~present)) is not None:
+    cols = decode_columns(_read_bytes(path), path, fast=fast)
+    contexts, ts, scores = cols["context_name"], cols["frame_timestamp_micros"], cols["score"]
+    types, boxes, motion, present = cols["type"], cols["boxes"], cols["motion"], cols["present"]
+    for bit, name in ((wire.HAS_CONTEXT, "context_name"), (wire.HAS_TS, "frame_timestamp_micros"),
+                      (wire.HAS_SCORE, "score"), (wire.HAS_BOX, "object.box")):
+        if (r := _bad((present & bit) == 0)) is not None:
             raise InputError("not set", path=path, column=name, row=r)
-    boxes = np.array([[getattr(b, f) for f in _BOX_FIELDS] for b in box_msgs],
-                     dtype=np.float64).reshape(n, 7)
-    motion = np.array(
-        [[getattr(m, f) if m.HasField(f) else np.nan for f in _MOTION_FIELDS] for m in meta_msgs],
-        dtype=np.float64).reshape(n, 4)
 
     if (r := _bad(contexts == "")) is not None:
         raise InputError("empty context_name", path=path, column="context_name", row=r)
-    bad_name = np.array([("/" in c) or ("\\" in c) or c.startswith(".") for c in contexts], bool)
-    if (r := _bad(bad_name)) is not None:
-        raise InputError(f"context_name {contexts[r]!r} cannot be a segment file name", path=path,
-                         column="context_name", row=r)
+    names = sorted(set(contexts.tolist()))
+    code_of = {name: k for k, name in enumerate(names)}
+    codes = np.fromiter(map(code_of.__getitem__, contexts), np.int64, len(contexts))
+    for k, name in enumerate(names):
+        if "/" in name or "\\" in name or name.startswith("."):
+            raise InputError(f"context_name {name!r} cannot be a segment file name", path=path,
+                             column="context_name", row=_bad(codes == k))
     for j, f in enumerate(_BOX_FIELDS):
         if (r := _bad(~np.isfinite(boxes[:, j]))) is not None:
             raise InputError(f"non-finite value {boxes[r, j]}", path=path,
@@ -174,9 +210,10 @@ def read_objects(path: str | Path, return_rows: bool = False) -> Any:
 
     out: dict[str, BoxTable] = {}
     object_rows: dict[str, np.ndarray] = {}
-    for name in sorted(set(contexts.tolist())):
-        rows = np.flatnonzero(contexts == name)
-        rows = rows[np.argsort(ts[rows], kind="stable")]
+    order = np.lexsort((ts, codes))  # stable: file order kept within a frame
+    bounds = np.searchsorted(codes[order], np.arange(len(names) + 1))
+    for k, name in enumerate(names):
+        rows = order[bounds[k]:bounds[k + 1]]
         out[name] = BoxTable.from_columns(
             TableKind.DETECTIONS, ts[rows], boxes[rows], types[rows],
             speed=motion[rows, :2], accel=motion[rows, 2:], scores=scores[rows],

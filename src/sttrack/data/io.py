@@ -238,11 +238,23 @@ class Segment:
 # Writing
 
 
+def umask_mode(directory: bool = False) -> int:
+    """The permission bits ``open()`` / ``mkdir()`` would give a new file or folder.
+
+    ``tempfile.mkstemp`` / ``mkdtemp`` create 0600 / 0700 entries; atomic writers chmod their
+    temporary file to this before the rename, so outputs are as readable as any other file.
+    """
+    mask = os.umask(0)
+    os.umask(mask)
+    return (0o777 if directory else 0o666) & ~mask
+
+
 def atomic_write_table(table: pa.Table, path: Path) -> None:
     """Writes a Parquet file under a temporary name in the target folder, then renames it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, umask_mode())
     try:
         pq.write_table(table, tmp, compression="zstd")
         os.replace(tmp, path)

@@ -514,3 +514,13 @@ def test_enum_value_outside_the_waymo_enum_is_reported(tmp_path):
     with pytest.raises(InputError, match="unknown object type 9") as info:
         read_objects(path)
     assert (info.value.column, info.value.row) == ("object.type", 0)
+
+
+def test_outputs_are_as_readable_as_ordinary_files(wod_v2, detections_bin, tmp_path):
+    from sttrack.data.io import umask_mode
+
+    import_waymo(tmp_path / "ds", wod_v2=wod_v2, detections=detections_bin)
+    assert (tmp_path / "ds").stat().st_mode & 0o777 == umask_mode(directory=True)
+    assert (tmp_path / "ds" / "labels" / "segA.parquet").stat().st_mode & 0o777 == umask_mode()
+    write_objects(tmp_path / "t.bin", {"s": _tracks([(T0, BOX, 1, "a", 0.5, [0, 0], [0, 0])])})
+    assert (tmp_path / "t.bin").stat().st_mode & 0o777 == umask_mode()

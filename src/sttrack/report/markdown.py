@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sttrack.data.io import BoxTable, Segment
+from sttrack.data.io import BoxTable, Segment, umask_mode
 from sttrack.report import plots
 from sttrack.report.tables import table_i, table_ii
 
@@ -28,6 +28,7 @@ def _slug(name: str) -> str:
 
 def _write_text(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, umask_mode())
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)

@@ -31,7 +31,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 from scipy.optimize import linear_sum_assignment
 
-from sttrack.data.io import BoxTable, Segment
+from sttrack.data.io import BoxTable, Segment, umask_mode
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import inverse_pose, transform_points
 from sttrack.report.tables import CLASS_TITLES, SPEED_BINS, metric_value, present_classes
@@ -59,6 +59,7 @@ def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, umask_mode())
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(buf.getvalue())

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sttrack.data.io import BoxTable, DatasetFolder, Segment, read_tracks_folder
+from sttrack.data.io import BoxTable, DatasetFolder, Segment, read_tracks_folder, umask_mode
 from sttrack.data.schema import TableKind
 from sttrack.data.waymo import v1, v2
 from sttrack.errors import InputError
@@ -138,6 +138,7 @@ def import_waymo(
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    os.chmod(tmp, umask_mode(directory=True))
     folder = DatasetFolder(tmp)
     frames = labels = detected = 0
     try:

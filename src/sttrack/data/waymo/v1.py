@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from google.protobuf.message import DecodeError
 
-from sttrack.data.io import BoxTable
+from sttrack.data.io import BoxTable, umask_mode
 from sttrack.data.schema import TableKind
 from sttrack.data.waymo import proto, wire
 from sttrack.errors import InputError
@@ -285,6 +285,7 @@ def write_objects(path: str | Path, tables: Mapping[str, BoxTable] | Iterable[tu
     items = sorted(tables.items()) if isinstance(tables, Mapping) else list(tables)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, umask_mode())
     count = 0
     try:
         with os.fdopen(fd, "wb") as f:

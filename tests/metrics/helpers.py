@@ -22,9 +22,8 @@ def counts_of(seq: ClassSequence, cutoff: float = 0.0, state: bool = False,
               motmetrics_compat: bool = False) -> dict[str, int]:
     """CLEAR counts of a sequence at one cutoff."""
     ok = seq.edge_state_ok if state else seq.edge_ok
-    acc = sweep(seq.gt_off, seq.gt_code, seq.gt_counts, seq.gt_speed_bin,
-                np.ones(len(seq.gt_code), bool), seq.n_gt_codes, seq.pr_off, seq.pr_code,
-                seq.pr_score, np.ones(len(seq.pr_code), bool), seq.n_pr_codes, seq.edge_off,
+    acc = sweep(seq.gt_off, seq.gt_code, seq.gt_counts, seq.gt_speed_bin, seq.n_gt_codes,
+                seq.pr_off, seq.pr_code, seq.pr_score, seq.n_pr_codes, seq.edge_off,
                 seq.edge_gt, seq.edge_pr, seq.edge_iou, ok, seq.edge_err, seq.edge_large,
                 float32_cutoffs([cutoff]), motmetrics_compat)[0]
     return {"num_gt": int(acc[F_NUM_GT]), "matches": int(acc[F_MATCHES]), "fp": int(acc[F_FP]),

@@ -56,22 +56,16 @@ def clear_counts(seq: ClassSequence, cutoffs: np.ndarray, num_range_bins: int) -
         (R + 1, 2, K, NUM_FIELDS) int64.
     """
     out = np.zeros((num_range_bins + 1, 2, len(cutoffs), NUM_FIELDS), np.int64)
-    gt_all = np.ones(len(seq.gt_code), bool)
-    pr_all = np.ones(len(seq.pr_code), bool)
     for s in range(num_range_bins + 1):
-        if s == 0:
-            gt_in, pr_in = gt_all, pr_all
-        else:
-            gt_in = seq.gt_range_bin == s - 1
-            pr_in = seq.pr_range_bin == s - 1
-        if not gt_in.any() and not pr_in.any():
+        sub = seq if s == 0 else seq.subset(seq.gt_range_bin == s - 1, seq.pr_range_bin == s - 1)
+        if len(sub.gt_code) == 0 and len(sub.pr_code) == 0:
             continue
-        for m, ok in ((MOTA, seq.edge_ok), (S_MOTA, seq.edge_state_ok)):
+        for m, ok in ((MOTA, sub.edge_ok), (S_MOTA, sub.edge_state_ok)):
             out[s, m] = sweep(
-                seq.gt_off, seq.gt_code, seq.gt_counts, seq.gt_speed_bin, gt_in, seq.n_gt_codes,
-                seq.pr_off, seq.pr_code, seq.pr_score, pr_in, seq.n_pr_codes,
-                seq.edge_off, seq.edge_gt, seq.edge_pr, seq.edge_iou, ok, seq.edge_err,
-                seq.edge_large, cutoffs)
+                sub.gt_off, sub.gt_code, sub.gt_counts, sub.gt_speed_bin, sub.n_gt_codes,
+                sub.pr_off, sub.pr_code, sub.pr_score, sub.n_pr_codes,
+                sub.edge_off, sub.edge_gt, sub.edge_pr, sub.edge_iou, ok, sub.edge_err,
+                sub.edge_large, cutoffs)
     return out
 
 

@@ -32,7 +32,7 @@ from sttrack.metrics.clear import MOTA, best_cutoff_index, clear_counts, float32
 from sttrack.metrics.config import CLASS_KEYS, EvalConfig
 from sttrack.metrics.identity import hota_from_counts, identity_counts, idf1_from_counts
 from sttrack.metrics.matching import NUM_FIELDS
-from sttrack.metrics.sequence import build_sequences
+from sttrack.metrics.sequence import ClassSequence, build_sequences
 from sttrack.types import TRACKED_TYPES
 
 
@@ -136,10 +136,18 @@ class EvalResult:
 # Per segment
 
 
-def _segment_result(labels: BoxTable, tracks: BoxTable, frames_micros: np.ndarray, level: int,
-                    config: EvalConfig, identity_cutoffs: tuple[float, ...] | None,
-                    clear: bool = True) -> EvalResult:
-    seqs = build_sequences(labels, tracks, frames_micros, level=level, config=config)
+def _sequences_nbytes(seqs: dict[Any, ClassSequence]) -> int:
+    return sum(v.nbytes for seq in seqs.values() for v in vars(seq).values()
+               if isinstance(v, np.ndarray))
+
+
+def _segment_result(labels: BoxTable | None, tracks: BoxTable | None, frames_micros: np.ndarray,
+                    level: int, config: EvalConfig, identity_cutoffs: tuple[float, ...] | None,
+                    clear: bool = True,
+                    seqs: dict[Any, ClassSequence] | None = None) -> EvalResult:
+    if seqs is None:
+        assert labels is not None and tracks is not None
+        seqs = build_sequences(labels, tracks, frames_micros, level=level, config=config)
     result = EvalResult.zeros(level, config, identity_cutoffs)
     cutoffs = float32_cutoffs(config.score_cutoffs)
     alphas = np.asarray(config.hota_alphas, np.float64)
@@ -229,8 +237,34 @@ def _check_track_frames(tracks: BoxTable, frames: np.ndarray, path: Path) -> Non
                          "segment's poses table", path=path, column="timestamp_micros", row=r)
 
 
+class _SequenceCache:
+    """Prepared segments kept between the two passes of an in-process evaluation (bounded)."""
+
+    def __init__(self, max_bytes: int = 512 * 2**20) -> None:
+        self.max_bytes = max_bytes
+        self.nbytes = 0
+        self.items: dict[str, dict[Any, ClassSequence]] = {}
+
+    def put(self, name: str, seqs: dict[Any, ClassSequence]) -> None:
+        size = _sequences_nbytes(seqs)
+        if self.nbytes + size <= self.max_bytes:
+            self.nbytes += size
+            self.items[name] = seqs
+
+    def pop(self, name: str) -> dict[Any, ClassSequence] | None:
+        seqs = self.items.pop(name, None)
+        if seqs is not None:
+            self.nbytes -= _sequences_nbytes(seqs)
+        return seqs
+
+
 def _folder_segment(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig,
-                    identity_cutoffs: tuple[float, ...] | None, clear: bool) -> EvalResult:
+                    identity_cutoffs: tuple[float, ...] | None, clear: bool,
+                    cache: _SequenceCache | None = None) -> EvalResult:
+    cached = None if cache is None else cache.pop(name)
+    if cached is not None:
+        return _segment_result(None, None, np.zeros(0, np.int64), level, config,
+                               identity_cutoffs, clear, seqs=cached)
     folder = DatasetFolder(data_dir)
     _, frames, _ = read_poses(folder.path(TableKind.POSES, name), name)
     labels_path = folder.path(TableKind.LABELS, name)
@@ -245,7 +279,10 @@ def _folder_segment(name: str, *, data_dir: str, tracks_dir: str, level: int, co
         _check_track_frames(tracks, frames, tracks_path)
     else:
         tracks = BoxTable.empty(TableKind.TRACKS)
-    return _segment_result(labels, tracks, frames, level, config, identity_cutoffs, clear)
+    seqs = build_sequences(labels, tracks, frames, level=level, config=config)
+    if cache is not None and identity_cutoffs is None:
+        cache.put(name, seqs)
+    return _segment_result(None, None, frames, level, config, identity_cutoffs, clear, seqs=seqs)
 
 
 def _sum(results: Iterable[EvalResult], start: EvalResult) -> EvalResult:
@@ -301,8 +338,10 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
                          path=tracks_root / f"{extra[0]}.parquet", column="segment", row=0)
     names = labelled if segments is None else [n for n in labelled if n in set(segments)]
     _warn_missing([n for n in names if n not in set(track_names)], str(tracks_root))
-    common = {"data_dir": str(data_dir), "tracks_dir": str(tracks_root), "level": level,
-              "config": config}
+    common: dict[str, Any] = {"data_dir": str(data_dir), "tracks_dir": str(tracks_root),
+                              "level": level, "config": config}
+    if workers <= 1 or len(names) <= 1:
+        common["cache"] = _SequenceCache()  # in this process: keep prepared segments for the second pass
     phase1 = partial(_folder_segment, identity_cutoffs=None, clear=True, **common)
     with tqdm(total=len(names), desc="eval: MOTA sweep", unit="seg", disable=not progress) as bar:
         def tick(results: Iterable[EvalResult]) -> Iterable[EvalResult]:

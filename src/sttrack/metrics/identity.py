@@ -19,7 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from sttrack.metrics.matching import FIXED_POINT, sparse_max_matching
+from sttrack.metrics.matching import FIXED_POINT, matching_workspace, sparse_max_matching
 from sttrack.metrics.sequence import ClassSequence
 
 H_TP, H_FN, H_FP, H_ASS = range(4)
@@ -114,7 +114,8 @@ def _identity_kernel(gt_off, gt_code, gt_use, n_gt_codes, pr_off, pr_code, pr_us
     mc = np.full(n_gt_codes, -1, np.int64)
     mr = np.full(n_pr_codes, -1, np.int64)
     me = np.full(n_gt_codes, -1, np.int64)
-    sparse_max_matching(n_gt_codes, n_pr_codes, ir, ic, iw, n_id_edges, mc, mr, me)
+    sparse_max_matching(n_gt_codes, n_pr_codes, ir, ic, iw, n_id_edges, mc, mr, me,
+                        matching_workspace(n_gt_codes, n_pr_codes))
     idtp = 0
     for g in range(n_gt_codes):
         if me[g] >= 0:
@@ -134,6 +135,7 @@ def _identity_kernel(gt_off, gt_code, gt_use, n_gt_codes, pr_off, pr_code, pr_us
     m_row = np.empty(max_p, np.int64)
     m_edge = np.empty(max_g, np.int64)
     eps = np.finfo(np.float64).eps
+    work = matching_workspace(max_g, max_p)
     for f in range(n_frames):
         g0 = gt_off[f]
         p0 = pr_off[f]
@@ -163,7 +165,7 @@ def _identity_kernel(gt_off, gt_code, gt_use, n_gt_codes, pr_off, pr_code, pr_us
         for j in range(npr):
             m_row[j] = -1
         if n:
-            sparse_max_matching(ng, npr, er, ec, ew, n, m_col, m_row, m_edge)
+            sparse_max_matching(ng, npr, er, ec, ew, n, m_col, m_row, m_edge, work)
         for a in range(n_alpha):
             tp = 0
             for i in range(ng):

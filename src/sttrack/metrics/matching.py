@@ -189,10 +189,22 @@ def _find(parent: np.ndarray, x: int) -> int:
 
 
 @numba.njit(cache=True)
+def matching_workspace(n_rows: int, n_cols: int) -> np.ndarray:
+    """Scratch memory for :func:`sparse_max_matching` on graphs of up to this many nodes."""
+    n = n_rows + n_cols
+    work = np.zeros(4 * n + 1, np.int64)
+    work[2 * n:3 * n] = -1  # local indices
+    return work
+
+
+@numba.njit(cache=True)
 def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray, ew: np.ndarray,
                         n_edges: int, match_col: np.ndarray, match_row: np.ndarray,
-                        match_edge: np.ndarray) -> None:
+                        match_edge: np.ndarray, work: np.ndarray) -> None:
     """Maximum-weight matching on a sparse bipartite graph, one connected component at a time.
+
+    Components made of a single edge (the common case) are matched directly; the others are
+    solved by the Hungarian algorithm on their dense weight matrix.
 
     Args:
         n_rows: number of row nodes (local indices ``0..n_rows``).
@@ -201,88 +213,108 @@ def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray
         ec: (≥ n_edges,) column of each edge.
         ew: (≥ n_edges,) positive weight of each edge.
         n_edges: how many edges of ``er/ec/ew`` are used.
-        match_col: (n_rows,) out: matched column per row (only rows touched by an edge written).
+        match_col: (n_rows,) out: matched column per row (only matched rows are written).
         match_row: (n_cols,) out: matched row per column.
         match_edge: (n_rows,) out: index of the matched edge per row.
+        work: scratch from :func:`matching_workspace` (for at least as many nodes); it is
+            returned in the state it was given.
     """
-    deg_r = np.zeros(n_rows, np.int64)
-    deg_c = np.zeros(n_cols, np.int64)
+    n = n_rows + n_cols
+    base = len(work) // 4
+    # work layout: [0, base) degrees, [base, 2 base) union-find parents, [2 base, 3 base) local
+    # indices (-1), [3 base, 4 base) done flags.
     for e in range(n_edges):
-        deg_r[er[e]] += 1
-        deg_c[ec[e]] += 1
-    parent = np.arange(n_rows + n_cols)
+        work[er[e]] += 1
+        work[n_rows + ec[e]] += 1
     n_complex = 0
     for e in range(n_edges):
-        if deg_r[er[e]] == 1 and deg_c[ec[e]] == 1:
+        if work[er[e]] == 1 and work[n_rows + ec[e]] == 1:
             match_col[er[e]] = ec[e]
             match_row[ec[e]] = er[e]
             match_edge[er[e]] = e
         else:
+            work[base + er[e]] = er[e]
+            work[base + n_rows + ec[e]] = n_rows + ec[e]
+            n_complex += 1
+    if n_complex:
+        parent = work[base:base + n]
+        for e in range(n_edges):
+            if work[er[e]] == 1 and work[n_rows + ec[e]] == 1:
+                continue
             a = _find(parent, er[e])
             b = _find(parent, n_rows + ec[e])
             if a != b:
                 parent[a] = b
-            n_complex += 1
-    if n_complex == 0:
-        return
-    done = np.zeros(n_rows + n_cols, np.bool_)
-    local_r = np.full(n_rows, -1, np.int64)
-    local_c = np.full(n_cols, -1, np.int64)
+        local = work[2 * base:2 * base + n]
+        done = work[3 * base:3 * base + n]
+        for e in range(n_edges):
+            if work[er[e]] == 1 and work[n_rows + ec[e]] == 1:
+                continue
+            root = _find(parent, er[e])
+            if done[root]:
+                continue
+            done[root] = 1
+            n_r = 0
+            n_c = 0
+            for e2 in range(e, n_edges):
+                if work[er[e2]] == 1 and work[n_rows + ec[e2]] == 1:
+                    continue
+                if _find(parent, er[e2]) != root:
+                    continue
+                if local[er[e2]] < 0:
+                    local[er[e2]] = n_r
+                    n_r += 1
+                if local[n_rows + ec[e2]] < 0:
+                    local[n_rows + ec[e2]] = n_c
+                    n_c += 1
+            rows = np.empty(n_r, np.int64)
+            cols = np.empty(n_c, np.int64)
+            w = np.zeros((n_r, n_c))
+            eidx = np.full((n_r, n_c), -1, np.int64)
+            for e2 in range(e, n_edges):
+                if work[er[e2]] == 1 and work[n_rows + ec[e2]] == 1:
+                    continue
+                if _find(parent, er[e2]) != root:
+                    continue
+                a = local[er[e2]]
+                b = local[n_rows + ec[e2]]
+                rows[a] = er[e2]
+                cols[b] = ec[e2]
+                if ew[e2] > w[a, b]:
+                    w[a, b] = ew[e2]
+                    eidx[a, b] = e2
+            assign = max_weight_matching(w)
+            for a in range(n_r):
+                if assign[a] >= 0:
+                    r = rows[a]
+                    c = cols[assign[a]]
+                    match_col[r] = c
+                    match_row[c] = r
+                    match_edge[r] = eidx[a, assign[a]]
+            for a in range(n_r):
+                local[rows[a]] = -1
+            for b in range(n_c):
+                local[n_rows + cols[b]] = -1
+        for e in range(n_edges):
+            done[er[e]] = 0
+            done[n_rows + ec[e]] = 0
     for e in range(n_edges):
-        if deg_r[er[e]] == 1 and deg_c[ec[e]] == 1:
-            continue
-        root = _find(parent, er[e])
-        if done[root]:
-            continue
-        done[root] = True
-        rows = []
-        cols = []
-        for e2 in range(e, n_edges):
-            if deg_r[er[e2]] == 1 and deg_c[ec[e2]] == 1:
-                continue
-            if _find(parent, er[e2]) != root:
-                continue
-            if local_r[er[e2]] < 0:
-                local_r[er[e2]] = len(rows)
-                rows.append(er[e2])
-            if local_c[ec[e2]] < 0:
-                local_c[ec[e2]] = len(cols)
-                cols.append(ec[e2])
-        w = np.zeros((len(rows), len(cols)))
-        eidx = np.full((len(rows), len(cols)), -1, np.int64)
-        for e2 in range(e, n_edges):
-            if deg_r[er[e2]] == 1 and deg_c[ec[e2]] == 1:
-                continue
-            if _find(parent, er[e2]) != root:
-                continue
-            a = local_r[er[e2]]
-            b = local_c[ec[e2]]
-            if ew[e2] > w[a, b]:
-                w[a, b] = ew[e2]
-                eidx[a, b] = e2
-        assign = max_weight_matching(w)
-        for a in range(len(rows)):
-            if assign[a] >= 0:
-                r = rows[a]
-                c = cols[assign[a]]
-                match_col[r] = c
-                match_row[c] = r
-                match_edge[r] = eidx[a, assign[a]]
-        for r in rows:
-            local_r[r] = -1
-        for c in cols:
-            local_c[c] = -1
+        work[er[e]] = 0
+        work[n_rows + ec[e]] = 0
 
 
 @numba.njit(cache=True)
 def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin: np.ndarray,
-          gt_in: np.ndarray, n_gt_codes: int,
-          pr_off: np.ndarray, pr_code: np.ndarray, pr_score: np.ndarray, pr_in: np.ndarray,
-          n_pr_codes: int,
+          n_gt_codes: int,
+          pr_off: np.ndarray, pr_code: np.ndarray, pr_score: np.ndarray, n_pr_codes: int,
           edge_off: np.ndarray, edge_gt: np.ndarray, edge_pr: np.ndarray, edge_iou: np.ndarray,
           edge_ok: np.ndarray, edge_err: np.ndarray, edge_large: np.ndarray,
           cutoffs: np.ndarray, motmetrics_compat: bool = False) -> np.ndarray:
     """Waymo CLEAR-MOT counts of one segment and class at every score cutoff, in one pass.
+
+    Per frame, the pairs that can match, the gts that have one, and the number of preds above
+    each cutoff are found once; the per-cutoff work then only touches those pairs (unmatched
+    gts and preds are counted, not visited).
 
     Args:
         gt_off: (F + 1,) frame offsets of the gt rows.
@@ -290,12 +322,10 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
         gt_counts: (G,) whether the gt is at or below the evaluated difficulty level (an
             unmatched gt above it is neither a miss nor counted).
         gt_bin: (G,) MOTP_S speed bin of the gt: 0 static, 1 slow, 2 fast.
-        gt_in: (G,) whether the gt takes part (range breakdown); others are absent.
         n_gt_codes: number of gt ids.
         pr_off: (F + 1,) frame offsets of the pred rows (at most one row per id and frame).
         pr_code: (P,) pred id codes in ``[0, n_pr_codes)``.
         pr_score: (P,) scores.
-        pr_in: (P,) whether the pred takes part.
         n_pr_codes: number of pred ids.
         edge_off: (F + 1,) frame offsets of the edges (sorted by gt row within a frame).
         edge_gt: (E,) gt row of each edge.
@@ -318,7 +348,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     acc = np.zeros((n_cut, NUM_FIELDS), np.int64)
     gt_mem = np.full((n_cut, n_gt_codes), -1, np.int64)
     pr_mem = np.full((n_cut, n_pr_codes), -1, np.int64)
-    gt_row_of = np.full(n_gt_codes, -1, np.int64)
+    gt_present = np.zeros(n_gt_codes, np.bool_)
     pr_row_of = np.full(n_pr_codes, -1, np.int64)
     max_g = 1
     max_p = 1
@@ -327,15 +357,20 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
         max_g = max(max_g, gt_off[f + 1] - gt_off[f])
         max_p = max(max_p, pr_off[f + 1] - pr_off[f])
         max_e = max(max_e, edge_off[f + 1] - edge_off[f])
-    first_edge = np.empty(max_g + 1, np.int64)
-    m_col = np.empty(max_g, np.int64)
-    m_row = np.empty(max_p, np.int64)
-    m_edge = np.empty(max_g, np.int64)
+    m_col = np.full(max_g, -1, np.int64)
+    m_row = np.full(max_p, -1, np.int64)
+    m_edge = np.full(max_g, -1, np.int64)
+    ok_e = np.empty(max_e, np.int64)  # frame-local indices of the edges that can match
+    eg_list = np.empty(max_g, np.int64)  # local gts with such an edge
+    eg_first = np.empty(max_g + 1, np.int64)  # their first entry in ok_e
     rem_r = np.empty(max_e, np.int64)
     rem_c = np.empty(max_e, np.int64)
     rem_w = np.empty(max_e)
     rem_e = np.empty(max_e, np.int64)
-    loc_edge = np.empty(max_g, np.int64)  # per local gt row (match_edge of sparse_max_matching)
+    loc_edge = np.full(max_g, -1, np.int64)
+    work = np.zeros(4 * (max_g + max_p) + 1, np.int64)
+    work[2 * (len(work) // 4):3 * (len(work) // 4)] = -1
+    n_active = np.empty(n_cut, np.int64)
     for f in range(n_frames):
         g0 = gt_off[f]
         ng = gt_off[f + 1] - g0
@@ -343,53 +378,65 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
         npr = pr_off[f + 1] - p0
         e0 = edge_off[f]
         ne = edge_off[f + 1] - e0
+        n_counted = 0
         for i in range(ng):
-            if gt_in[g0 + i]:
-                gt_row_of[gt_code[g0 + i]] = g0 + i
+            gt_present[gt_code[g0 + i]] = True
+            if gt_counts[g0 + i]:
+                n_counted += 1
         for j in range(npr):
-            if pr_in[p0 + j]:
-                pr_row_of[pr_code[p0 + j]] = p0 + j
-        # first_edge[i]: first edge of local gt i (edges are sorted by gt row).
-        e = 0
-        for i in range(ng + 1):
-            while e < ne and edge_gt[e0 + e] - g0 < i:
-                e += 1
-            first_edge[i] = e
+            pr_row_of[pr_code[p0 + j]] = p0 + j
+        # Number of preds at or above each cutoff.
+        scores = np.sort(pr_score[p0:p0 + npr])
+        j = 0
+        for k in range(n_cut):
+            while j < npr and scores[j] < cutoffs[k]:
+                j += 1
+            n_active[k] = npr - j
+        n_ok = 0
+        n_eg = 0
+        for e in range(ne):
+            if edge_ok[e0 + e]:
+                i = edge_gt[e0 + e] - g0
+                if n_eg == 0 or eg_list[n_eg - 1] != i:
+                    eg_list[n_eg] = i
+                    eg_first[n_eg] = n_ok
+                    n_eg += 1
+                ok_e[n_ok] = e
+                n_ok += 1
+        eg_first[n_eg] = n_ok
         for k in range(n_cut):
             cut = cutoffs[k]
-            for i in range(ng):
-                m_col[i] = -1
-                m_edge[i] = -1
-            for j in range(npr):
-                m_row[j] = -1
+            if n_active[k] == 0 or n_ok == 0:
+                # Nothing can match: every counted gt is a miss, every pred a false positive;
+                # the memory is kept as it is.
+                acc[k, F_NUM_GT] += n_counted
+                acc[k, F_MISS] += n_counted
+                acc[k, F_FP] += n_active[k]
+                continue
             # 1. Keep pairs of the memory whose ids are present and can match.
-            for i in range(ng):
-                r = g0 + i
-                if not gt_in[r]:
-                    continue
-                pc = gt_mem[k, gt_code[r]]
+            for q in range(n_eg):
+                i = eg_list[q]
+                pc = gt_mem[k, gt_code[g0 + i]]
                 if pc < 0:
                     continue
                 prow = pr_row_of[pc]
                 if prow < 0 or pr_score[prow] < cut or m_row[prow - p0] >= 0:
                     continue
-                for e in range(first_edge[i], first_edge[i + 1]):
-                    if edge_pr[e0 + e] == prow and edge_ok[e0 + e]:
+                for t in range(eg_first[q], eg_first[q + 1]):
+                    e = ok_e[t]
+                    if edge_pr[e0 + e] == prow:
                         m_col[i] = prow - p0
                         m_row[prow - p0] = i
                         m_edge[i] = e
                         break
             # 2. Hungarian on the remaining pairs that can match.
             n_rem = 0
-            for e in range(ne):
+            for t in range(n_ok):
+                e = ok_e[t]
                 ge = e0 + e
-                if not edge_ok[ge]:
-                    continue
                 i = edge_gt[ge] - g0
                 j = edge_pr[ge] - p0
-                if m_col[i] >= 0 or m_row[j] >= 0:
-                    continue
-                if not gt_in[edge_gt[ge]] or not pr_in[edge_pr[ge]] or pr_score[edge_pr[ge]] < cut:
+                if m_col[i] >= 0 or m_row[j] >= 0 or pr_score[edge_pr[ge]] < cut:
                     continue
                 rem_r[n_rem] = i
                 rem_c[n_rem] = j
@@ -397,27 +444,27 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                 rem_e[n_rem] = e
                 n_rem += 1
             if n_rem:
-                for i in range(ng):
-                    loc_edge[i] = -1
-                sparse_max_matching(ng, npr, rem_r, rem_c, rem_w, n_rem, m_col, m_row, loc_edge)
-                for i in range(ng):
-                    if loc_edge[i] >= 0 and m_edge[i] < 0:
+                sparse_max_matching(ng, npr, rem_r, rem_c, rem_w, n_rem, m_col, m_row, loc_edge,
+                                    work)
+                for t in range(n_rem):
+                    i = rem_r[t]
+                    if loc_edge[i] >= 0:
                         m_edge[i] = rem_e[loc_edge[i]]
+                        loc_edge[i] = -1
             # 3. Count, with mismatches against the memory before this frame.
-            for i in range(ng):
-                r = g0 + i
-                if not gt_in[r]:
-                    continue
+            n_matched = 0
+            n_matched_counted = 0
+            for q in range(n_eg):
+                i = eg_list[q]
                 if m_col[i] < 0:
-                    if gt_counts[r]:
-                        acc[k, F_NUM_GT] += 1
-                        acc[k, F_MISS] += 1
                     continue
+                r = g0 + i
                 prow = p0 + m_col[i]
                 gc = gt_code[r]
                 pc = pr_code[prow]
-                acc[k, F_NUM_GT] += 1
-                acc[k, F_MATCHES] += 1
+                n_matched += 1
+                if gt_counts[r]:
+                    n_matched_counted += 1
                 ge = e0 + m_edge[i]
                 acc[k, F_SUM_1M_IOU] += np.int64(np.round((1.0 - edge_iou[ge]) * FIXED_POINT))
                 b = gt_bin[r]
@@ -429,18 +476,22 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                 if gt_mem[k, gc] >= 0 and gt_mem[k, gc] != pc:
                     acc[k, F_MISMATCH] += 1
                 og = pr_mem[k, pc]
-                if og >= 0 and og != gc and gt_row_of[og] < 0 and not motmetrics_compat:
+                if og >= 0 and og != gc and not gt_present[og] and not motmetrics_compat:
                     acc[k, F_MISMATCH] += 1
-            for j in range(npr):
-                prow = p0 + j
-                if m_row[j] < 0 and pr_in[prow] and pr_score[prow] >= cut:
-                    acc[k, F_FP] += 1
-            # 4. Update the memory.
-            for i in range(ng):
+            acc[k, F_MATCHES] += n_matched
+            acc[k, F_NUM_GT] += n_counted + (n_matched - n_matched_counted)
+            acc[k, F_MISS] += n_counted - n_matched_counted
+            acc[k, F_FP] += n_active[k] - n_matched
+            # 4. Update the memory, and reset the per-cutoff matching.
+            for q in range(n_eg):
+                i = eg_list[q]
                 if m_col[i] < 0:
                     continue
                 gc = gt_code[g0 + i]
                 pc = pr_code[p0 + m_col[i]]
+                m_row[m_col[i]] = -1
+                m_col[i] = -1
+                m_edge[i] = -1
                 if motmetrics_compat:
                     gt_mem[k, gc] = pc
                     continue
@@ -453,7 +504,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                 gt_mem[k, gc] = pc
                 pr_mem[k, pc] = gc
         for i in range(ng):
-            gt_row_of[gt_code[g0 + i]] = -1
+            gt_present[gt_code[g0 + i]] = False
         for j in range(npr):
             pr_row_of[pr_code[p0 + j]] = -1
     return acc

@@ -73,6 +73,37 @@ class ClassSequence:
         """Number of frames F."""
         return len(self.gt_off) - 1
 
+    def subset(self, gt_keep: np.ndarray, pr_keep: np.ndarray) -> ClassSequence:
+        """The sequence restricted to some gt and pred rows (and the edges between them).
+
+        Args:
+            gt_keep: (G,) bool.
+            pr_keep: (P,) bool.
+
+        Returns:
+            A compact sequence with the same frames and id codes.
+        """
+        def offsets(off: np.ndarray, keep: np.ndarray) -> np.ndarray:
+            return np.concatenate([[0], np.cumsum(keep)])[off].astype(np.int64)
+
+        def new_index(keep: np.ndarray) -> np.ndarray:
+            return (np.cumsum(keep) - 1).astype(np.int64)
+
+        edge_keep = gt_keep[self.edge_gt] & pr_keep[self.edge_pr]
+        return ClassSequence(
+            gt_off=offsets(self.gt_off, gt_keep), gt_code=self.gt_code[gt_keep],
+            gt_counts=self.gt_counts[gt_keep], gt_speed_bin=self.gt_speed_bin[gt_keep],
+            gt_range_bin=self.gt_range_bin[gt_keep], n_gt_codes=self.n_gt_codes,
+            pr_off=offsets(self.pr_off, pr_keep), pr_code=self.pr_code[pr_keep],
+            pr_score=self.pr_score[pr_keep], pr_range_bin=self.pr_range_bin[pr_keep],
+            n_pr_codes=self.n_pr_codes, edge_off=offsets(self.edge_off, edge_keep),
+            edge_gt=new_index(gt_keep)[self.edge_gt[edge_keep]],
+            edge_pr=new_index(pr_keep)[self.edge_pr[edge_keep]],
+            edge_iou=self.edge_iou[edge_keep], edge_ok=self.edge_ok[edge_keep],
+            edge_state_ok=self.edge_state_ok[edge_keep], edge_err=self.edge_err[edge_keep],
+            edge_large=self.edge_large[edge_keep],
+        )
+
     @classmethod
     def from_similarity(
         cls,

@@ -143,7 +143,7 @@ def plot_bev_scene(segment: Segment, tracks: BoxTable, frame_index: int, path: s
           else None)
     det = segment.detections.take(_frame_rows(segment.detections, ts))
 
-    fig = Figure(figsize=(9.0, 8.0))
+    fig = Figure(figsize=(9.0, 9.0))
     ax = fig.add_subplot(1, 1, 1)
     handles: list[Any] = []
     if gt is not None and len(gt):
@@ -191,9 +191,10 @@ def plot_bev_scene(segment: Segment, tracks: BoxTable, frame_index: int, path: s
                  f"(t = {(ts - segment.timestamps_micros[0]) / 1e6:.1f} s)\n"
                  f"{len(trk)} tracks, {0 if gt is None else len(gt)} gt boxes, "
                  f"{len(det)} detections; vehicle frame", fontsize=10)
-    ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=5,
+              fontsize=8, frameon=False)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, dpi=150)
 
 
 def _draw_trails(ax: Any, segment: Segment, tracks: BoxTable, frame_index: int,
@@ -255,7 +256,8 @@ def select_objects(segment: Segment, tracks_by_tracker: Mapping[str, BoxTable],
 
     Objects are ranked by the number of frames in which every tracker has a match (the worst
     tracker counts), then by their top speed; objects whose top speed is below
-    ``min_speed_mps`` come last. Ties break by id, so the choice is deterministic.
+    ``min_speed_mps`` come last. Ties break by id, so the choice is deterministic. The best
+    object of each class comes first, so that a few rows show vehicles and pedestrians.
 
     Returns:
         Up to ``num_objects`` gt object ids.
@@ -272,9 +274,16 @@ def select_objects(segment: Segment, tracks_by_tracker: Mapping[str, BoxTable],
     for oid in np.unique(ids):
         rows = ids == oid
         top = float(speed[rows].max())
-        ranked.append((top < min_speed_mps, -int(matched[:, rows].sum(axis=1).min()), -top, oid))
+        ranked.append((top < min_speed_mps, -int(matched[:, rows].sum(axis=1).min()), -top, oid,
+                       int(labels.types[np.flatnonzero(rows)[0]])))
     ranked.sort()
-    return [str(r[3]) for r in ranked[:num_objects]]
+    # One object per class first (the best-ranked of each), then the rest by rank.
+    first: dict[int, str] = {}
+    for r in ranked:
+        first.setdefault(r[4], str(r[3]))
+    chosen = [str(r[3]) for r in ranked if str(r[3]) in first.values()]
+    chosen += [str(r[3]) for r in ranked if str(r[3]) not in chosen]
+    return chosen[:num_objects]
 
 
 def plot_state_over_time(segment: Segment, tracks_by_tracker: Mapping[str, BoxTable],

@@ -217,7 +217,8 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
             if s[i] < len0[i] and len1[i] > 0.0 and vi > v_turn[i]:
                 d_turn = len0[i] - s[i]
                 a_curve = (v_turn[i] * v_turn[i] - vi * vi) / (2.0 * max(d_turn, 1.0))
-                a_des = min(a_des, 1.3 * a_curve)
+                if a_curve < -0.6 * b:  # brake for the turn only when it is time to
+                    a_des = min(a_des, a_curve)
             a_des = max(-_B_MAX, min(am, a_des))
             a_prev = acc[i]
             if a_des > a_prev:

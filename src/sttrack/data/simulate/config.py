@@ -160,7 +160,8 @@ class SimConfig(FrozenConfig):
         long_vehicle_prob: fraction of trucks and buses among vehicles.
         vehicle_speed_mps: desired speeds of lane-following vehicles.
         ego_speed_mps: desired speed of the ego.
-        ego_start_before_m: distance of the ego before the intersection at the start.
+        ego_start_before_m: distance of the ego before the intersection at the first frame
+            (negative: past it), before the burn-in motion.
         ego_turn_prob: probability that the ego turns at the intersection.
         pedestrians_per_100m: pedestrians per 100 m of sidewalk (drawn per segment).
         standing_frac: fraction of pedestrians that stand still.
@@ -186,18 +187,18 @@ class SimConfig(FrozenConfig):
     lanes_cross_choices: tuple[int, ...] = (1, 2)
     parking_width_m: float = 2.5
     sidewalk_width_m: float = 4.0
-    parking_occupancy: tuple[float, float] = (0.55, 0.95)
-    parking_lot_prob: float = 0.35
-    moving_spacing_m: tuple[float, float] = (28.0, 55.0)
+    parking_occupancy: tuple[float, float] = (0.25, 0.65)
+    parking_lot_prob: float = 0.2
+    moving_spacing_m: tuple[float, float] = (16.0, 38.0)
     turn_probs: tuple[float, float] = (0.15, 0.12)
     lane_change_prob: float = 0.12
     pullouts: tuple[int, int] = (1, 3)
     long_vehicle_prob: float = 0.06
     vehicle_speed_mps: tuple[float, float] = (10.0, 15.5)
     ego_speed_mps: tuple[float, float] = (9.0, 14.0)
-    ego_start_before_m: tuple[float, float] = (20.0, 180.0)
+    ego_start_before_m: tuple[float, float] = (-60.0, 220.0)
     ego_turn_prob: float = 0.2
-    pedestrians_per_100m: tuple[float, float] = (4.0, 9.0)
+    pedestrians_per_100m: tuple[float, float] = (3.0, 6.5)
     standing_frac: float = 0.35
     crossing_frac: float = 0.3
     jaywalk_frac: float = 0.04
@@ -221,7 +222,7 @@ class SimConfig(FrozenConfig):
         if self.lanes_main < 1 or not self.lanes_cross_choices or min(self.lanes_cross_choices) < 1:
             raise ValueError("roads need at least one lane per direction")
         for name in ("parking_occupancy", "moving_spacing_m", "pullouts", "vehicle_speed_mps",
-                     "ego_speed_mps", "ego_start_before_m", "pedestrians_per_100m", "cyclists",
+                     "ego_speed_mps", "pedestrians_per_100m", "cyclists",
                      "green_s"):
             lo, hi = getattr(self, name)
             if lo > hi or lo < 0:
@@ -230,6 +231,8 @@ class SimConfig(FrozenConfig):
                      "standing_frac", "crossing_frac", "jaywalk_frac", "group_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1]")
+        if self.ego_start_before_m[0] > self.ego_start_before_m[1]:
+            raise ValueError("ego_start_before_m must be a range (lo <= hi)")
         if sum(self.turn_probs) > 1 or min(self.turn_probs) < 0:
             raise ValueError("turn_probs must be non-negative with sum <= 1")
         if self.moving_spacing_m[0] < 8.0:

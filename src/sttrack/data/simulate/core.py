@@ -138,6 +138,9 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     ids = np.char.add(prefix, np.char.zfill(np.arange(len(cls)).astype(str), 4)).astype(object)
 
     rel = state[..., :2] - ego_xy[:, None, :]
+    # only objects that come near the ego matter (they are labelled or occlude)
+    near = (np.abs(rel) <= cfg.range_m + OCCLUDER_MARGIN_M).all(axis=2).any(axis=0)
+    state, rel, sizes, cls, ids = state[:, near], rel[:, near], sizes[near], cls[near], ids[near]
     xy_v = _rotate(ego_yaw, rel)
     boxes = np.empty((frames, len(cls), 7))
     boxes[..., 0:2] = xy_v

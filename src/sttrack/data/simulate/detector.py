@@ -163,6 +163,9 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
            world_from_vehicle: np.ndarray, range_m: float) -> Detections:
     """Simulates the detector on one segment.
 
+    Time-correlated latents (AR(1) processes, Markov episodes) live on the dense ``(T, A)`` grid;
+    everything else is computed only on the rows that can be detected.
+
     Args:
         rng: the detector's random stream.
         grid: ground truth on the frames x objects grid.
@@ -175,61 +178,75 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     """
     p = profile
     frames, n_obj = grid.labelled.shape
-    cls = grid.cls
-    cidx = cls[None, :]
+    shape = (frames, n_obj)
+    cls_obj = grid.cls
+    dim = p.feature_dim
+    proto = class_prototypes(dim)
+
+    # --- which objects are detected (rows with points; the latent is correlated in time)
+    t_idx, a_idx = np.nonzero(grid.labelled & (grid.points > 0))
+    cls = cls_obj[a_idx]
 
     def per_class(values: tuple[float, ...]) -> np.ndarray:
-        return np.asarray(values, np.float64)[cidx]
+        return np.asarray(values, np.float64)[cls]
 
-    boxes = grid.boxes
-    x, y = boxes[..., 0], boxes[..., 1]
-    length, width, height, heading = boxes[..., 3], boxes[..., 4], boxes[..., 5], boxes[..., 6]
-    r = np.hypot(x, y)
-    n = grid.points.astype(np.float64)
-    vis = grid.visibility
-    occ = 1.0 - vis
-    shape = (frames, n_obj)
-
-    # --- which objects are detected
+    n = grid.points[t_idx, a_idx].astype(np.float64)
     p_base = per_class(p.detect_p_max) * _sigmoid(
         (np.log(n + 0.5) - np.log(per_class(p.detect_points_50))) / p.detect_points_width)
-    p_det = _sigmoid(_logit(p_base) + p.miss_latent_sigma * ar1(rng, shape, p.miss_corr_frames))
-    detected = grid.labelled & (grid.points > 0) & (rng.uniform(size=shape) < p_det)
+    latent_miss = ar1(rng, shape, p.miss_corr_frames)[t_idx, a_idx]
+    p_det = _sigmoid(_logit(p_base) + p.miss_latent_sigma * latent_miss)
+    hit = rng.uniform(size=len(t_idx)) < p_det
+
+    # dense latents, drawn for every object so that the streams do not depend on detections
+    bias_lon, bias_lat, bias_head = (ar1(rng, shape, p.bias_corr_frames) for _ in range(3))
+    score_latent = ar1(rng, shape, 5.0)
+    motion = [ar1(rng, shape, p.motion_corr_frames) for _ in range(4)]
+    n_dense = grid.points.astype(np.float64)
+    flip_start = np.clip(np.asarray(p.flip_start_prob)[cls_obj][None, :]
+                         * (1.0 + p.flip_points_ref / (n_dense + 1.0)), 0.0, 0.5)
+    flipped_dense = episodes(rng, flip_start, p.flip_mean_frames)
+    size_bias = rng.standard_normal((n_obj, 3)) * np.asarray(p.size_bias_sigma_frac)[cls_obj][:, None]
+    latent_app = _unit(0.45 * proto[cls_obj] + 0.89 * _unit(rng.standard_normal((n_obj, dim))))
+    split_ok_obj = (cls_obj == 0) & (grid.boxes[0, :, 3] > p.split_min_length_m)
+    split_dense = episodes(rng, np.broadcast_to(np.where(split_ok_obj, p.split_start_prob, 0.0),
+                                                shape), p.split_mean_frames)
+
+    t_idx, a_idx, cls, n = t_idx[hit], a_idx[hit], cls[hit], n[hit]
+    m = len(t_idx)
+    box = grid.boxes[t_idx, a_idx]
+    x, y = box[:, 0], box[:, 1]
+    length, width, height, heading = box[:, 3], box[:, 4], box[:, 5], box[:, 6]
+    r = np.hypot(x, y)
+    vis = grid.visibility[t_idx, a_idx]
+    occ = 1.0 - vis
 
     # --- box errors
     g = (1.0 + r / p.error_range_scale_m) * (1.0 + np.sqrt(p.error_points_ref / (n + 1.0)))
     sb, sw = per_class(p.center_bias_sigma_m), per_class(p.center_white_sigma_m)
-    e_lon = g * per_class(p.longitudinal_factor) * (
-        sb * ar1(rng, shape, p.bias_corr_frames) + sw * rng.standard_normal(shape))
-    e_lat = g * (sb * ar1(rng, shape, p.bias_corr_frames) + sw * rng.standard_normal(shape))
+    white = rng.standard_normal((m, 8))
+    e_lon = g * per_class(p.longitudinal_factor) * (sb * bias_lon[t_idx, a_idx] + sw * white[:, 0])
+    e_lat = g * (sb * bias_lat[t_idx, a_idx] + sw * white[:, 1])
     ex, ey = _rotate(heading, e_lon, e_lat)
     theta = np.arctan2(y, x)
     ct, st = np.cos(theta), np.sin(theta)
     extent = 0.5 * (np.abs(length * np.cos(heading - theta)) + np.abs(width * np.sin(heading - theta)))
     toward = p.occlusion_bias_frac * occ * extent
-    side = p.occlusion_lateral_gain * r * grid.dtheta
+    side = p.occlusion_lateral_gain * r * grid.dtheta[t_idx, a_idx]
     cx = x + ex - toward * ct - side * st
     cy = y + ey - toward * st + side * ct
 
-    size_bias = rng.standard_normal((n_obj, 3)) * np.asarray(p.size_bias_sigma_frac)[cls][:, None]
-    size_white = rng.standard_normal((frames, n_obj, 3)) * per_class(p.size_white_sigma_frac)[..., None]
+    factor = 1.0 + size_bias[a_idx] + white[:, 2:5] * per_class(p.size_white_sigma_frac)[:, None]
     shrink = p.occlusion_shrink_frac * occ
-    factor = 1.0 + size_bias[None] + size_white
-    det_l = length * factor[..., 0] * (1.0 - shrink)
-    det_w = width * factor[..., 1] * (1.0 - shrink)
-    det_h = height * factor[..., 2] * (1.0 - 0.3 * shrink)
-    det_l = np.maximum(det_l, 0.1 * length)
-    det_w = np.maximum(det_w, 0.1 * width)
-    det_h = np.maximum(det_h, 0.1 * height)
-    det_z = 0.5 * det_h + 0.03 * g * rng.standard_normal(shape)
+    det_l = np.maximum(length * factor[:, 0] * (1.0 - shrink), 0.1 * length)
+    det_w = np.maximum(width * factor[:, 1] * (1.0 - shrink), 0.1 * width)
+    det_h = np.maximum(height * factor[:, 2] * (1.0 - 0.3 * shrink), 0.1 * height)
+    det_z = 0.5 * det_h + 0.03 * g * white[:, 5]
 
-    h_err = g * (per_class(p.heading_bias_sigma_rad) * ar1(rng, shape, p.bias_corr_frames)
-                 + per_class(p.heading_white_sigma_rad) * rng.standard_normal(shape))
-    flip_start = np.clip(per_class(p.flip_start_prob) * (1.0 + p.flip_points_ref / (n + 1.0)), 0, 0.5)
-    flipped = episodes(rng, flip_start, p.flip_mean_frames)
-    det_heading = wrap_angle(heading + h_err + np.pi * flipped)
+    h_err = g * (per_class(p.heading_bias_sigma_rad) * bias_head[t_idx, a_idx]
+                 + per_class(p.heading_white_sigma_rad) * white[:, 6])
+    det_heading = wrap_angle(heading + h_err + np.pi * flipped_dense[t_idx, a_idx])
 
-    # --- score from box quality
+    # --- score from box quality (IoU against the ground truth, axis-aligned in its frame)
     dx, dy = cx - x, cy - y
     ch, sh = np.cos(heading), np.sin(heading)
     d_lon = dx * ch + dy * sh
@@ -245,58 +262,49 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     iou = inter / np.maximum(length * width * height + det_l * det_w * det_h - inter, 1e-9)
     score_logit = (per_class(p.score_bias) + p.score_iou_gain * (iou - 0.7)
                    + p.score_points_gain * np.log1p(n) / np.log(1000.0)
-                   + p.score_sigma * (0.6 * ar1(rng, shape, 5.0) + 0.8 * rng.standard_normal(shape)))
+                   + p.score_sigma * (0.6 * score_latent[t_idx, a_idx] + 0.8 * white[:, 7]))
 
     # --- motion estimates
-    speed_gt = np.linalg.norm(grid.speed, axis=-1)
-    static = speed_gt < p.static_speed_mps
+    gt_speed = grid.speed[t_idx, a_idx]
+    gt_accel = grid.accel[t_idx, a_idx]
+    speed = np.linalg.norm(gt_speed, axis=1)
+    static = speed < p.static_speed_mps
     range_factor = 1.0 + r / 100.0
     sig_v = np.where(static, p.velocity_sigma_static_mps,
-                     p.velocity_sigma_moving_mps + p.velocity_sigma_per_speed * speed_gt) * range_factor
-    vx_e, vy_e = _rotate(heading, sig_v * ar1(rng, shape, p.motion_corr_frames),
-                         0.7 * sig_v * ar1(rng, shape, p.motion_corr_frames))
+                     p.velocity_sigma_moving_mps + p.velocity_sigma_per_speed * speed) * range_factor
     sig_a = np.where(static, p.accel_sigma_static_mps2,
-                     p.accel_sigma_moving_mps2 * (1.0 + 0.03 * speed_gt)) * range_factor
-    ax_e, ay_e = _rotate(heading, sig_a * ar1(rng, shape, p.motion_corr_frames),
-                         0.7 * sig_a * ar1(rng, shape, p.motion_corr_frames))
-    det_speed = grid.speed + np.stack([vx_e, vy_e], axis=-1)
-    det_accel = p.accel_gain * grid.accel + np.stack([ax_e, ay_e], axis=-1)
+                     p.accel_sigma_moving_mps2 * (1.0 + 0.03 * speed)) * range_factor
+    mo = [mm[t_idx, a_idx] for mm in motion]
+    vx_e, vy_e = _rotate(heading, sig_v * mo[0], 0.7 * sig_v * mo[1])
+    ax_e, ay_e = _rotate(heading, sig_a * mo[2], 0.7 * sig_a * mo[3])
+    det_speed = gt_speed + np.stack([vx_e, vy_e], axis=1)
+    det_accel = p.accel_gain * gt_accel + np.stack([ax_e, ay_e], axis=1)
 
     # --- types (cyclists confused with pedestrians)
-    det_cls = np.broadcast_to(cidx, shape).copy()
-    confuse = (det_cls == 2) & (rng.uniform(size=shape) < p.cyclist_as_pedestrian_prob)
-    det_cls[confuse] = 1
+    det_cls = cls.copy()
+    det_cls[(cls == 2) & (rng.uniform(size=m) < p.cyclist_as_pedestrian_prob)] = 1
 
     # --- appearance
-    dim = p.feature_dim
-    proto = class_prototypes(dim)
-    latent = _unit(0.45 * proto[cls] + 0.89 * _unit(rng.standard_normal((n_obj, dim))))
     sig_f = p.feature_sigma + p.feature_occlusion_sigma * occ + p.feature_range_sigma * r / 75.0
+    feats = latent_app[a_idx] + sig_f[:, None] * rng.standard_normal((m, dim)) / np.sqrt(max(dim, 1))
 
-    # --- split detections of long vehicles
-    split_ok = (cls == 0)[None, :] & (length > p.split_min_length_m)
-    split = detected & split_ok & episodes(rng, np.where(split_ok, p.split_start_prob, 0.0),
-                                           p.split_mean_frames)
-    keep = detected & ~split
-
-    t_idx, a_idx = np.nonzero(keep)
-    out_boxes = [np.stack([cx[keep], cy[keep], det_z[keep], det_l[keep], det_w[keep], det_h[keep],
-                           det_heading[keep]], axis=1)]
-    out_frame = [t_idx]
+    boxes = np.stack([cx, cy, det_z, det_l, det_w, det_h, det_heading], axis=1)
+    split = split_dense[t_idx, a_idx]
+    keep = ~split
+    out_boxes = [boxes[keep]]
+    out_frame = [t_idx[keep]]
     out_cls = [det_cls[keep]]
     out_logit = [score_logit[keep]]
     out_speed = [det_speed[keep]]
     out_accel = [det_accel[keep]]
-    noise = rng.standard_normal((len(t_idx), dim)) / np.sqrt(max(dim, 1))
-    out_feat = [latent[a_idx] + sig_f[keep][:, None] * noise]
-    out_ids = [grid.object_ids[a_idx]]
-    out_src = [np.full(len(t_idx), SOURCE_TRUE, np.int8)]
+    out_feat = [feats[keep]]
+    out_ids = [grid.object_ids[a_idx[keep]]]
+    out_src = [np.full(int(keep.sum()), SOURCE_TRUE, np.int8)]
 
-    ts, as_ = np.nonzero(split)
-    if len(ts):
-        frac = rng.uniform(0.35, 0.65, len(ts))
-        base = np.stack([cx[split], cy[split], det_z[split], det_l[split], det_w[split],
-                         det_h[split], det_heading[split]], axis=1)
+    k = int(split.sum())
+    if k:
+        frac = rng.uniform(0.35, 0.65, k)
+        base = boxes[split]
         u = np.stack([np.cos(base[:, 6]), np.sin(base[:, 6])], axis=1)
         front, back = base.copy(), base.copy()
         front[:, 3] = base[:, 3] * frac
@@ -305,15 +313,15 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
         back[:, :2] -= u * (0.5 * base[:, 3] * frac)[:, None]
         for half in (front, back):
             out_boxes.append(half)
-            out_frame.append(ts)
+            out_frame.append(t_idx[split])
             out_cls.append(det_cls[split])
-            out_logit.append(score_logit[split] - 0.8 + 0.3 * rng.standard_normal(len(ts)))
+            out_logit.append(score_logit[split] - 0.8 + 0.3 * rng.standard_normal(k))
             out_speed.append(det_speed[split])
             out_accel.append(det_accel[split])
-            noise = rng.standard_normal((len(ts), dim)) / np.sqrt(max(dim, 1))
-            out_feat.append(latent[as_] + (sig_f[split] + 0.4)[:, None] * noise)
-            out_ids.append(grid.object_ids[as_])
-            out_src.append(np.full(len(ts), SOURCE_SPLIT, np.int8))
+            noise = rng.standard_normal((k, dim)) / np.sqrt(max(dim, 1))
+            out_feat.append(latent_app[a_idx[split]] + (sig_f[split] + 0.4)[:, None] * noise)
+            out_ids.append(grid.object_ids[a_idx[split]])
+            out_src.append(np.full(k, SOURCE_SPLIT, np.int8))
 
     _false_positives(rng, p, frames, world_from_vehicle, range_m, proto, out_boxes, out_frame,
                      out_cls, out_logit, out_speed, out_accel, out_feat, out_ids, out_src)

@@ -441,7 +441,7 @@ def parked_vehicles(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
         x_len = rng.uniform(30.0, 80.0)
         depth_rows = int(rng.integers(1, 4))
         y0 = roads.curb_m[0] + roads.sidewalk_m + rng.uniform(2.0, 6.0)
-        occ = rng.uniform(0.4, 0.9)
+        occ = rng.uniform(0.3, 0.8)
         for row in range(depth_rows):
             n_st = int(x_len / 2.7)
             stall_x = x_lo + 1.35 + 2.7 * np.arange(n_st)

@@ -524,3 +524,54 @@ def test_outputs_are_as_readable_as_ordinary_files(wod_v2, detections_bin, tmp_p
     assert (tmp_path / "ds" / "labels" / "segA.parquet").stat().st_mode & 0o777 == umask_mode()
     write_objects(tmp_path / "t.bin", {"s": _tracks([(T0, BOX, 1, "a", 0.5, [0, 0], [0, 0])])})
     assert (tmp_path / "t.bin").stat().st_mode & 0o777 == umask_mode()
+
+
+def test_segments_spread_over_files_and_files_with_several_segments(wod_v2, tmp_path):
+    ta, tb = SEG_TS["segA"], SEG_TS["segB"]
+    import pyarrow as pa
+
+    # One lidar_box file holding segB and a late part of segA; segA's first file loses that part.
+    first = pq.read_table(wod_v2 / "lidar_box" / "segA.parquet")
+    pq.write_table(first.slice(0, 4), wod_v2 / "lidar_box" / "segA.parquet")
+    other = pq.read_table(wod_v2 / "lidar_box" / "segB.parquet")
+    pq.write_table(pa.concat_tables([other, first.slice(4)]), wod_v2 / "lidar_box" / "mixed.parquet")
+    (wod_v2 / "lidar_box" / "segB.parquet").unlink()
+    # Poses of both segments in one file, segA's rows in reverse time order.
+    poses = pa.concat_tables([pq.read_table(wod_v2 / "vehicle_pose" / f"{s}.parquet") for s in SEG_TS])
+    for s in SEG_TS:
+        (wod_v2 / "vehicle_pose" / f"{s}.parquet").unlink()
+    pq.write_table(poses.take(pa.array([3, 2, 1, 0, 4, 5])), wod_v2 / "vehicle_pose" / "all.parquet")
+    summary = import_waymo(tmp_path / "ds", wod_v2=wod_v2)
+    assert (summary.segments, summary.frames, summary.labels) == (2, 6, 6)
+    seg = DatasetFolder(tmp_path / "ds").read_segment("segA")
+    np.testing.assert_array_equal(seg.timestamps_micros, ta)
+    np.testing.assert_allclose(seg.world_from_vehicle, _poses("segA"))
+    assert [len(f.labels) for f in seg.frames()] == [2, 2, 0, 1]
+    assert DatasetFolder(tmp_path / "ds").read_segment("segB").labels.timestamps_micros.tolist() == [tb[1]]
+
+
+def test_import_is_deterministic(wod_v2, detections_bin, tmp_path):
+    for out in ("a", "b"):
+        import_waymo(tmp_path / out, wod_v2=wod_v2, detections=detections_bin)
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*.parquet"))
+    assert len(files) == 6
+    for rel in files:
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+
+
+def test_duplicate_pose_frame_and_duplicate_box_id(wod_v2, tmp_path):
+    path = wod_v2 / "lidar_box" / "segA.parquet"
+    t = pq.read_table(path)
+    ids = t.column("key.laser_object_id").to_pylist()
+    ids[1] = "car1"  # two boxes with id car1 in frame 0
+    pq.write_table(t.set_column(t.column_names.index("key.laser_object_id"), "key.laser_object_id",
+                                [ids]), path)
+    with pytest.raises(InputError, match="duplicate object id 'car1'") as info:
+        import_waymo(tmp_path / "ds", wod_v2=wod_v2)
+    assert (info.value.path, info.value.column, info.value.row) == (str(path), "key.laser_object_id", 1)
+    pose = wod_v2 / "vehicle_pose" / "segB.parquet"
+    t = pq.read_table(pose)
+    pq.write_table(t.take([0, 1, 1]), pose)
+    with pytest.raises(InputError, match="duplicate pose") as info:
+        import_waymo(tmp_path / "ds", wod_v2=wod_v2)
+    assert (info.value.path, info.value.row) == (str(pose), 2)

@@ -575,3 +575,19 @@ def test_duplicate_pose_frame_and_duplicate_box_id(wod_v2, tmp_path):
     with pytest.raises(InputError, match="duplicate pose") as info:
         import_waymo(tmp_path / "ds", wod_v2=wod_v2)
     assert (info.value.path, info.value.row) == (str(pose), 2)
+
+
+@pytest.mark.slow
+def test_cli_flow_import_track_eval_export(wod_v2, detections_bin, tmp_path, capsys):
+    import json
+
+    ds, tr, out = tmp_path / "ds", tmp_path / "tracks", tmp_path / "kf.bin"
+    main(["import-waymo", "--wod-v2", str(wod_v2), "--detections", str(detections_bin), "--out", str(ds)])
+    main(["track", "--data", str(ds), "--tracker", "kf", "--out", str(tr)])
+    main(["eval", "--data", str(ds), "--tracks", str(tr), "--json", str(tmp_path / "kf.json")])
+    assert "vehicle" in json.loads((tmp_path / "kf.json").read_text())["classes"]
+    main(["export-waymo", "--tracks", str(tr), "--out", str(out)])
+    back, ref = read_objects(out), read_tracks_folder(tr)
+    assert sum(len(t) for t in back.values()) == sum(len(t) for t in ref.values()) > 0
+    for name, table in back.items():
+        np.testing.assert_array_equal(table.boxes, ref[name].boxes)

@@ -13,6 +13,7 @@ gt with probability 0.9 and occasional id switches, plus clutter false positives
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import tempfile
@@ -122,10 +123,19 @@ def generate(root: Path, segments: int, frames: int, objects: int, seed: int = 0
         write_table(root / "tracks" / f"{name}.parquet", TableKind.TRACKS, name, tracks)
 
 
-def timed(cmd: list[str]) -> tuple[float, str]:
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
-    return time.perf_counter() - t0, proc.stdout
+def timed(cmd: list[str], repeat: int = 1) -> tuple[float, float, str]:
+    """Best wall and CPU (user + sys of the child) seconds of ``repeat`` runs, and stdout."""
+    best_wall = best_cpu = float("inf")
+    out = ""
+    for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        best_wall, best_cpu, out = min(best_wall, wall), min(best_cpu, cpu), proc.stdout
+    return best_wall, best_cpu, out
 
 
 def main() -> None:
@@ -136,6 +146,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--skip-motmetrics", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs each")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_eval_"))
     if not (work / "tracks").is_dir():
@@ -153,16 +164,23 @@ def main() -> None:
                "--tracks", str(work / "tracks"), "--no-progress", "--workers", str(args.workers),
                "--json", str(work / "metrics.json")]
     timed(sttrack)  # warm the numba cache (compiled once per installation)
-    ours, out = timed(sttrack)
+    motmetrics = [sys.executable, "-c", MOTMETRICS_SCRIPT, str(work / "data"), str(work / "tracks")]
+    ours = theirs = (0.0, 0.0)
+    for _ in range(args.repeat):  # interleaved, so that both see the same machine load
+        w, c, out = timed(sttrack)
+        ours = (min(ours[0], w) if ours[0] else w, min(ours[1], c) if ours[1] else c)
+        if not args.skip_motmetrics:
+            w, c, mm_out = timed(motmetrics)
+            theirs = (min(theirs[0], w) if theirs[0] else w, min(theirs[1], c) if theirs[1] else c)
     print("\n".join(out.splitlines()[:6]))
     print(f"sttrack eval (101 cutoffs, MOTA+S-MOTA+MOTP_S+IDF1+HOTA, 3 classes, "
-          f"--workers {args.workers}): {ours:.2f} s")
+          f"--workers {args.workers}): wall {ours[0]:.2f} s, cpu {ours[1]:.2f} s")
     if not args.skip_motmetrics:
-        theirs, out = timed([sys.executable, "-c", MOTMETRICS_SCRIPT, str(work / "data"),
-                             str(work / "tracks")])
-        print(out.strip())
-        print(f"py-motmetrics (1 cutoff, MOTA, vehicles only): {theirs:.2f} s")
-        print(f"ratio sttrack / motmetrics: {ours / theirs:.3f}")
+        print(mm_out.strip())
+        print(f"py-motmetrics (1 cutoff, MOTA, vehicles only): wall {theirs[0]:.2f} s, "
+              f"cpu {theirs[1]:.2f} s")
+        print(f"ratio sttrack / motmetrics: wall {ours[0] / theirs[0]:.3f}, "
+              f"cpu {ours[1] / theirs[1]:.3f}")
 
 
 if __name__ == "__main__":

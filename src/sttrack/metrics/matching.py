@@ -312,9 +312,12 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
           cutoffs: np.ndarray, motmetrics_compat: bool = False) -> np.ndarray:
     """Waymo CLEAR-MOT counts of one segment and class at every score cutoff, in one pass.
 
-    Per frame, the pairs that can match, the gts that have one, and the number of preds above
-    each cutoff are found once; the per-cutoff work then only touches those pairs (unmatched
-    gts and preds are counted, not visited).
+    Per frame, the pairs that can match and the number of preds above each cutoff are found
+    once. A pair that is the only can-match pair of both its gt and its pred (the common case)
+    is matched at exactly the cutoffs its pred passes, whatever the memory, so only its mismatch
+    test and memory update run per cutoff, over contiguous memory; its other counts are added
+    to all those cutoffs at once through difference arrays. The other pairs go through the full
+    per-cutoff matching. Counts use the memory before the frame; it is updated afterwards.
 
     Args:
         gt_off: (F + 1,) frame offsets of the gt rows.
@@ -346,8 +349,9 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     n_frames = len(gt_off) - 1
     n_cut = len(cutoffs)
     acc = np.zeros((n_cut, NUM_FIELDS), np.int64)
-    gt_mem = np.full((n_cut, n_gt_codes), -1, np.int64)
-    pr_mem = np.full((n_cut, n_pr_codes), -1, np.int64)
+    diff = np.zeros((n_cut + 1, NUM_FIELDS), np.int64)  # counts added to cutoffs [0, k]
+    gt_mem = np.full((n_gt_codes, n_cut), -1, np.int64)  # code-major: cutoffs contiguous
+    pr_mem = np.full((n_pr_codes, n_cut), -1, np.int64)
     gt_present = np.zeros(n_gt_codes, np.bool_)
     pr_row_of = np.full(n_pr_codes, -1, np.int64)
     max_g = 1
@@ -360,9 +364,16 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     m_col = np.full(max_g, -1, np.int64)
     m_row = np.full(max_p, -1, np.int64)
     m_edge = np.full(max_g, -1, np.int64)
-    ok_e = np.empty(max_e, np.int64)  # frame-local indices of the edges that can match
-    eg_list = np.empty(max_g, np.int64)  # local gts with such an edge
-    eg_first = np.empty(max_g + 1, np.int64)  # their first entry in ok_e
+    deg_g = np.zeros(max_g, np.int64)
+    deg_p = np.zeros(max_p, np.int64)
+    iso_e = np.empty(max_e, np.int64)  # frame-local edges matched at every cutoff <= their pred's
+    iso_k = np.empty(max_e, np.int64)  # ... last cutoff index
+    cx_e = np.empty(max_e, np.int64)  # the other can-match edges (full per-cutoff matching)
+    cx_g = np.empty(max_g, np.int64)  # local gts of those edges
+    cx_first = np.empty(max_g + 1, np.int64)
+    # Pairs matched by the full matching, per cutoff, until the memory update.
+    cx_pairs = np.empty((n_cut, max_g), np.int64)
+    cx_n = np.zeros(n_cut, np.int64)
     rem_r = np.empty(max_e, np.int64)
     rem_c = np.empty(max_e, np.int64)
     rem_w = np.empty(max_e)
@@ -392,119 +403,180 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
             while j < npr and scores[j] < cutoffs[k]:
                 j += 1
             n_active[k] = npr - j
-        n_ok = 0
-        n_eg = 0
+            acc[k, F_NUM_GT] += n_counted
+            acc[k, F_MISS] += n_counted
+            acc[k, F_FP] += n_active[k]
+        # Split the can-match edges into isolated pairs and the rest.
         for e in range(ne):
             if edge_ok[e0 + e]:
-                i = edge_gt[e0 + e] - g0
-                if n_eg == 0 or eg_list[n_eg - 1] != i:
-                    eg_list[n_eg] = i
-                    eg_first[n_eg] = n_ok
-                    n_eg += 1
-                ok_e[n_ok] = e
-                n_ok += 1
-        eg_first[n_eg] = n_ok
-        for k in range(n_cut):
-            cut = cutoffs[k]
-            if n_active[k] == 0 or n_ok == 0:
-                # Nothing can match: every counted gt is a miss, every pred a false positive;
-                # the memory is kept as it is.
-                acc[k, F_NUM_GT] += n_counted
-                acc[k, F_MISS] += n_counted
-                acc[k, F_FP] += n_active[k]
+                deg_g[edge_gt[e0 + e] - g0] += 1
+                deg_p[edge_pr[e0 + e] - p0] += 1
+        n_iso = 0
+        n_cx = 0
+        n_cxg = 0
+        for e in range(ne):
+            ge = e0 + e
+            if not edge_ok[ge]:
                 continue
-            # 1. Keep pairs of the memory whose ids are present and can match.
-            for q in range(n_eg):
-                i = eg_list[q]
-                pc = gt_mem[k, gt_code[g0 + i]]
-                if pc < 0:
-                    continue
-                prow = pr_row_of[pc]
-                if prow < 0 or pr_score[prow] < cut or m_row[prow - p0] >= 0:
-                    continue
-                for t in range(eg_first[q], eg_first[q + 1]):
-                    e = ok_e[t]
-                    if edge_pr[e0 + e] == prow:
-                        m_col[i] = prow - p0
-                        m_row[prow - p0] = i
-                        m_edge[i] = e
-                        break
-            # 2. Hungarian on the remaining pairs that can match.
-            n_rem = 0
-            for t in range(n_ok):
-                e = ok_e[t]
-                ge = e0 + e
-                i = edge_gt[ge] - g0
-                j = edge_pr[ge] - p0
-                if m_col[i] >= 0 or m_row[j] >= 0 or pr_score[edge_pr[ge]] < cut:
-                    continue
-                rem_r[n_rem] = i
-                rem_c[n_rem] = j
-                rem_w[n_rem] = edge_iou[ge] + (1e3 if motmetrics_compat else 0.0)
-                rem_e[n_rem] = e
-                n_rem += 1
-            if n_rem:
-                sparse_max_matching(ng, npr, rem_r, rem_c, rem_w, n_rem, m_col, m_row, loc_edge,
-                                    work)
-                for t in range(n_rem):
-                    i = rem_r[t]
-                    if loc_edge[i] >= 0:
-                        m_edge[i] = rem_e[loc_edge[i]]
-                        loc_edge[i] = -1
-            # 3. Count, with mismatches against the memory before this frame.
-            n_matched = 0
-            n_matched_counted = 0
-            for q in range(n_eg):
-                i = eg_list[q]
-                if m_col[i] < 0:
-                    continue
-                r = g0 + i
-                prow = p0 + m_col[i]
-                gc = gt_code[r]
-                pc = pr_code[prow]
-                n_matched += 1
-                if gt_counts[r]:
-                    n_matched_counted += 1
-                ge = e0 + m_edge[i]
-                acc[k, F_SUM_1M_IOU] += np.int64(np.round((1.0 - edge_iou[ge]) * FIXED_POINT))
-                b = gt_bin[r]
-                acc[k, F_BIN_COUNT + b] += 1
-                for s in range(NUM_STATES):
-                    acc[k, F_ERR_SUM + 3 * s + b] += edge_err[ge, s]
-                    if edge_large[ge, s]:
-                        acc[k, F_LARGE + 3 * s + b] += 1
-                if gt_mem[k, gc] >= 0 and gt_mem[k, gc] != pc:
+            i = edge_gt[ge] - g0
+            j = edge_pr[ge] - p0
+            if deg_g[i] == 1 and deg_p[j] == 1:
+                kp = np.searchsorted(cutoffs, pr_score[edge_pr[ge]], side="right") - 1
+                if kp >= 0:
+                    iso_e[n_iso] = e
+                    iso_k[n_iso] = kp
+                    n_iso += 1
+            else:
+                if n_cxg == 0 or cx_g[n_cxg - 1] != i:
+                    cx_g[n_cxg] = i
+                    cx_first[n_cxg] = n_cx
+                    n_cxg += 1
+                cx_e[n_cx] = e
+                n_cx += 1
+        cx_first[n_cxg] = n_cx
+        for e in range(ne):
+            if edge_ok[e0 + e]:
+                deg_g[edge_gt[e0 + e] - g0] = 0
+                deg_p[edge_pr[e0 + e] - p0] = 0
+        # Isolated pairs: counts over all their cutoffs at once, mismatches per cutoff.
+        for t in range(n_iso):
+            ge = e0 + iso_e[t]
+            r = edge_gt[ge]
+            kp = iso_k[t]
+            gc = gt_code[r]
+            pc = pr_code[edge_pr[ge]]
+            b = gt_bin[r]
+            _add_match(diff, 0, 1, gt_counts[r], b, edge_iou[ge], edge_err, edge_large, ge)
+            _add_match(diff, kp + 1, -1, gt_counts[r], b, edge_iou[ge], edge_err, edge_large, ge)
+            gm = gt_mem[gc]
+            pm = pr_mem[pc]
+            for k in range(kp + 1):
+                if gm[k] >= 0 and gm[k] != pc:
                     acc[k, F_MISMATCH] += 1
-                og = pr_mem[k, pc]
+                og = pm[k]
                 if og >= 0 and og != gc and not gt_present[og] and not motmetrics_compat:
                     acc[k, F_MISMATCH] += 1
-            acc[k, F_MATCHES] += n_matched
-            acc[k, F_NUM_GT] += n_counted + (n_matched - n_matched_counted)
-            acc[k, F_MISS] += n_counted - n_matched_counted
-            acc[k, F_FP] += n_active[k] - n_matched
-            # 4. Update the memory, and reset the per-cutoff matching.
-            for q in range(n_eg):
-                i = eg_list[q]
-                if m_col[i] < 0:
-                    continue
-                gc = gt_code[g0 + i]
-                pc = pr_code[p0 + m_col[i]]
-                m_row[m_col[i]] = -1
-                m_col[i] = -1
-                m_edge[i] = -1
-                if motmetrics_compat:
-                    gt_mem[k, gc] = pc
-                    continue
-                og = pr_mem[k, pc]
-                if og >= 0 and og != gc:
-                    gt_mem[k, og] = -1
-                old = gt_mem[k, gc]
-                if old >= 0 and old != pc and pr_mem[k, old] == gc:
-                    pr_mem[k, old] = -1
-                gt_mem[k, gc] = pc
-                pr_mem[k, pc] = gc
+        # The other pairs: the full matching at each cutoff.
+        if n_cx:
+            for k in range(n_cut):
+                cx_n[k] = 0
+                cut = cutoffs[k]
+                # 1. Keep pairs of the memory whose ids are present and can match.
+                for q in range(n_cxg):
+                    i = cx_g[q]
+                    pc = gt_mem[gt_code[g0 + i], k]
+                    if pc < 0:
+                        continue
+                    prow = pr_row_of[pc]
+                    if prow < 0 or pr_score[prow] < cut or m_row[prow - p0] >= 0:
+                        continue
+                    for t in range(cx_first[q], cx_first[q + 1]):
+                        e = cx_e[t]
+                        if edge_pr[e0 + e] == prow:
+                            m_col[i] = prow - p0
+                            m_row[prow - p0] = i
+                            m_edge[i] = e
+                            break
+                # 2. Hungarian on the remaining pairs that can match.
+                n_rem = 0
+                for t in range(n_cx):
+                    e = cx_e[t]
+                    ge = e0 + e
+                    i = edge_gt[ge] - g0
+                    j = edge_pr[ge] - p0
+                    if m_col[i] >= 0 or m_row[j] >= 0 or pr_score[edge_pr[ge]] < cut:
+                        continue
+                    rem_r[n_rem] = i
+                    rem_c[n_rem] = j
+                    rem_w[n_rem] = edge_iou[ge] + (1e3 if motmetrics_compat else 0.0)
+                    rem_e[n_rem] = e
+                    n_rem += 1
+                if n_rem:
+                    sparse_max_matching(ng, npr, rem_r, rem_c, rem_w, n_rem, m_col, m_row,
+                                        loc_edge, work)
+                    for t in range(n_rem):
+                        i = rem_r[t]
+                        if loc_edge[i] >= 0:
+                            m_edge[i] = rem_e[loc_edge[i]]
+                            loc_edge[i] = -1
+                # 3. Count, with mismatches against the memory before this frame.
+                for q in range(n_cxg):
+                    i = cx_g[q]
+                    if m_col[i] < 0:
+                        continue
+                    r = g0 + i
+                    ge = e0 + m_edge[i]
+                    gc = gt_code[r]
+                    pc = pr_code[p0 + m_col[i]]
+                    _add_match(acc, k, 1, gt_counts[r], gt_bin[r], edge_iou[ge], edge_err,
+                               edge_large, ge)
+                    if gt_mem[gc, k] >= 0 and gt_mem[gc, k] != pc:
+                        acc[k, F_MISMATCH] += 1
+                    og = pr_mem[pc, k]
+                    if og >= 0 and og != gc and not gt_present[og] and not motmetrics_compat:
+                        acc[k, F_MISMATCH] += 1
+                    cx_pairs[k, cx_n[k]] = i * max_p + m_col[i]
+                    cx_n[k] += 1
+                for q in range(cx_n[k]):
+                    i = cx_pairs[k, q] // max_p
+                    m_row[m_col[i]] = -1
+                    m_col[i] = -1
+                    m_edge[i] = -1
+        # 4. Update the memory with every cutoff's new pairs.
+        for t in range(n_iso):
+            ge = e0 + iso_e[t]
+            gc = gt_code[edge_gt[ge]]
+            pc = pr_code[edge_pr[ge]]
+            for k in range(iso_k[t] + 1):
+                _remember(gt_mem, pr_mem, gc, pc, k, motmetrics_compat)
+        if n_cx:
+            for k in range(n_cut):
+                for q in range(cx_n[k]):
+                    i = cx_pairs[k, q] // max_p
+                    j = cx_pairs[k, q] % max_p
+                    _remember(gt_mem, pr_mem, gt_code[g0 + i], pr_code[p0 + j], k,
+                              motmetrics_compat)
         for i in range(ng):
             gt_present[gt_code[g0 + i]] = False
         for j in range(npr):
             pr_row_of[pr_code[p0 + j]] = -1
+    running = np.zeros(NUM_FIELDS, np.int64)
+    for k in range(n_cut):
+        running += diff[k]
+        acc[k] += running
     return acc
+
+
+@numba.njit(cache=True, inline="always")
+def _add_match(acc: np.ndarray, k: int, sign: int, counted: bool, speed_bin: int, iou: float,
+               edge_err: np.ndarray, edge_large: np.ndarray, ge: int) -> None:
+    """Adds (sign = 1) or removes (-1) one matched pair's contribution at row k of ``acc``."""
+    acc[k, F_MATCHES] += sign
+    acc[k, F_FP] -= sign
+    if counted:
+        acc[k, F_MISS] -= sign
+    else:
+        acc[k, F_NUM_GT] += sign
+    acc[k, F_SUM_1M_IOU] += sign * np.int64(np.round((1.0 - iou) * FIXED_POINT))
+    acc[k, F_BIN_COUNT + speed_bin] += sign
+    for s in range(NUM_STATES):
+        acc[k, F_ERR_SUM + 3 * s + speed_bin] += sign * edge_err[ge, s]
+        if edge_large[ge, s]:
+            acc[k, F_LARGE + 3 * s + speed_bin] += sign
+
+
+@numba.njit(cache=True, inline="always")
+def _remember(gt_mem: np.ndarray, pr_mem: np.ndarray, gc: int, pc: int, k: int,
+              motmetrics_compat: bool) -> None:
+    """Stores the pair (gc, pc) matched at cutoff k; forgets the pairs it replaces."""
+    if motmetrics_compat:
+        gt_mem[gc, k] = pc
+        return
+    og = pr_mem[pc, k]
+    if og >= 0 and og != gc:
+        gt_mem[og, k] = -1
+    old = gt_mem[gc, k]
+    if old >= 0 and old != pc and pr_mem[old, k] == gc:
+        pr_mem[old, k] = -1
+    gt_mem[gc, k] = pc
+    pr_mem[pc, k] = gc

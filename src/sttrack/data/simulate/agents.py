@@ -30,6 +30,21 @@ _JERK_DOWN = 6.0
 _JERK_EMERGENCY = 25.0
 _B_MAX = 8.0
 _YELLOW_STOP_DECEL = 3.0
+_LOOKAHEAD_M = 90.0
+_LATERAL_M = 3.0  # >= the widest corridor half-width (0.5 * (w_i + w_j) + 0.35)
+
+
+@numba.njit(cache=True)
+def _resort(order: np.ndarray, keys: np.ndarray) -> None:
+    """Insertion sort of ``order`` by ``keys[order]``, in place (fast when nearly sorted)."""
+    for k in range(1, len(order)):
+        item = order[k]
+        key = keys[item]
+        m = k - 1
+        while m >= 0 and keys[order[m]] > key:
+            order[m + 1] = order[m]
+            m -= 1
+        order[m + 1] = item
 
 
 @numba.njit(cache=True, inline="always")
@@ -89,10 +104,11 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                        b_comf: np.ndarray, headway: np.ndarray, gap_min: np.ndarray,
                        s_stop: np.ndarray, road: np.ndarray, approach: np.ndarray,
                        go_step: np.ndarray, length: np.ndarray, width: np.ndarray,
-                       kind: np.ndarray, signal: np.ndarray, ped_xy: np.ndarray, dt: float,
-                       steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       kind: np.ndarray, signal: np.ndarray, ped_xy: np.ndarray,
+                       ped_on_road: np.ndarray, dt: float, steps: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n = len(h0)
-    n_ped = ped_xy.shape[1]
+    road_peds = np.empty(ped_xy.shape[1], np.int64)
     s_out = np.empty((steps, n))
     v_out = np.empty((steps, n))
     a_out = np.empty((steps, n))
@@ -104,7 +120,16 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
     px = np.empty(n)
     py = np.empty(n)
     ph = np.empty(n)
+    order_x = np.arange(n)
+    order_y = np.arange(n)
+    sorted_x = np.empty(n)
+    sorted_y = np.empty(n)
     for t in range(steps):
+        n_ped = 0
+        for p in range(ped_xy.shape[1]):
+            if ped_on_road[t, p]:
+                road_peds[n_ped] = p
+                n_ped += 1
         for i in range(n):
             r = _pose(p0[i, 0], p0[i, 1], h0[i], len0[i], kappa[i], len1[i], d0[i], dd[i],
                       s_c[i], len_c[i], s[i], v[i], acc[i])
@@ -112,6 +137,13 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
         for i in range(n):
             s_out[t, i] = s[i]
             v_out[t, i] = v[i]
+        # candidates for the leader search: vehicles sorted along x and along y (positions
+        # change little per step, so an insertion sort of the previous order is ~linear)
+        _resort(order_x, px)
+        _resort(order_y, py)
+        for k in range(n):
+            sorted_x[k] = px[order_x[k]]
+            sorted_y[k] = py[order_y[k]]
         for i in range(n):
             ci, si = math.cos(ph[i]), math.sin(ph[i])
             if not started[i]:
@@ -136,12 +168,23 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                 started[i] = True
             gap = FAR
             v_lead = 0.0
-            for j in range(n):
+            # bounding box of the corridor ahead (LOOKAHEAD long, +-LATERAL wide); scan the
+            # vehicles inside its extent along the axis that holds fewer of them
+            fx, fy = _LOOKAHEAD_M * ci, _LOOKAHEAD_M * si
+            ex, ey = _LATERAL_M * abs(si), _LATERAL_M * abs(ci)
+            lo_x = np.searchsorted(sorted_x, px[i] + min(0.0, fx) - ex)
+            hi_x = np.searchsorted(sorted_x, px[i] + max(0.0, fx) + ex)
+            lo_y = np.searchsorted(sorted_y, py[i] + min(0.0, fy) - ey)
+            hi_y = np.searchsorted(sorted_y, py[i] + max(0.0, fy) + ey)
+            use_x = hi_x - lo_x <= hi_y - lo_y
+            lo, hi = (lo_x, hi_x) if use_x else (lo_y, hi_y)
+            for k in range(lo, hi):
+                j = order_x[k] if use_x else order_y[k]
                 if j == i:
                     continue
                 dxw = px[j] - px[i]
                 dyw = py[j] - py[i]
-                if abs(dxw) > 90.0 or abs(dyw) > 90.0:
+                if abs(dxw) > _LOOKAHEAD_M or abs(dyw) > _LOOKAHEAD_M:
                     continue
                 dx = ci * dxw + si * dyw
                 if dx <= 0.0:
@@ -158,7 +201,8 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                 if g < gap:
                     gap = g
                     v_lead = v[j] * cos_dh
-            for p in range(n_ped):
+            for q in range(n_ped):
+                p = road_peds[q]
                 dxw = ped_xy[t, p, 0] - px[i]
                 dyw = ped_xy[t, p, 1] - py[i]
                 if abs(dxw) > 40.0 or abs(dyw) > 40.0:
@@ -252,8 +296,8 @@ def _path_states(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: np.nda
     return out
 
 
-def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarray, dt_s: float
-                      ) -> np.ndarray:
+def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarray, dt_s: float,
+                      ped_on_road: np.ndarray | None = None) -> np.ndarray:
     """Runs the traffic simulation.
 
     Args:
@@ -261,6 +305,7 @@ def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarra
         signal: (S, 2) int8 signal state per step and road.
         ped_xy: (S, P, 2) pedestrian map positions per step (obstacles on the road).
         dt_s: step.
+        ped_on_road: (S, P) bool: pedestrians that can be in a vehicle's way (default: all).
 
     Returns:
         (S, N, 7) map-frame ``x, y, heading, vx, vy, ax, ay`` per step.
@@ -273,7 +318,9 @@ def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarra
         paths.len_c, paths.s_init, paths.v_init, paths.v_des, paths.v_turn, paths.a_max,
         paths.b_comf, paths.headway_s, paths.gap_min_m, paths.s_stop, paths.road,
         paths.approach, paths.go_step, paths.length, paths.width, paths.kind,
-        signal, np.ascontiguousarray(ped_xy, np.float64), dt_s, steps)
+        signal, np.ascontiguousarray(ped_xy, np.float64),
+        np.ones(ped_xy.shape[:2], np.bool_) if ped_on_road is None else
+        np.ascontiguousarray(ped_on_road, np.bool_), dt_s, steps)
     return _path_states(paths.p0, paths.h0, paths.len0, paths.kappa, paths.len1, paths.d0,
                         paths.dd, paths.s_c, paths.len_c, s, v, a)
 

@@ -30,7 +30,7 @@ from sttrack.data.simulate.detector import ObjectGrid, detect
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import make_pose, wrap_angle
 
-BURN_IN_S = 10.0
+BURN_IN_S = 8.0
 OCCLUDER_MARGIN_M = 8.0
 
 
@@ -77,12 +77,13 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     ego = world.ego_path(rng, cfg, roads, x_e)
     ego.v_des[:] = ego_v
     ego.v_init[:] = ego_v * 0.8
-    reach = 15.0 * (steps * dt)  # farthest a vehicle travels
+    # fill the lanes where vehicles can come into view during the segment
+    reach = 13.0 * (steps * dt)  # a typical travel over the simulated time
     regions = np.array([
-        [x_e - 150.0, x_e + 60.0 + reach],
-        [-(2.0 * reach + 100.0), 150.0],
-        [-(x_e + 2.0 * reach + 150.0), -(x_e - 150.0)],
-        [-(2.0 * reach + 100.0), 150.0],
+        [x_e - 120.0, x_e + 0.75 * reach + 100.0],
+        [-(reach + 100.0), 120.0],
+        [-(x_e + 1.5 * reach + 120.0), -(x_e - 120.0)],
+        [-(reach + 100.0), 120.0],
     ])
     movers = world.moving_vehicles(rng, cfg, roads, regions)
     # keep the ego's spawn point free
@@ -103,7 +104,9 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
 
     ped_states = agents.simulate_walkers(peds, green_left, dt)
     vehicles = world.VehiclePaths.concat([ego, movers, bikes, pulls])
-    veh_states = agents.simulate_vehicles(vehicles, signal, ped_states[..., :2], dt)
+    ped_x, ped_y = ped_states[..., 0], ped_states[..., 1]
+    on_road = (np.abs(ped_y) < roads.curb_m[0]) | (np.abs(ped_x) < roads.curb_m[1])
+    veh_states = agents.simulate_vehicles(vehicles, signal, ped_states[..., :2], dt, on_road)
     ped_states = ped_states[burn:]
     veh_states = veh_states[burn:]
 

@@ -518,10 +518,15 @@ def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
         for side in (-1.0, 1.0):
             n = int(rng.poisson(density * (hi - lo)))
             along = rng.uniform(lo, hi, n)
-            lat = side * (roads.curb_m[road] + rng.uniform(0.5, sw - 0.4, n))
             v = rng.uniform(0.9, 1.7, n)
             direction = rng.choice([-1.0, 1.0], size=n)
             standing = rng.uniform(size=n) < config.standing_frac
+            # sidewalk "lanes": standing people near the curb or the buildings, walkers keep
+            # to one half by direction (so that they rarely walk through each other)
+            u_lane = rng.uniform(size=n)
+            walk_off = np.where(direction * side > 0, 0.3 + 0.2 * u_lane, 0.5 + 0.2 * u_lane)
+            stand_off = np.where(u_lane < 0.5, 0.05 + 0.1 * u_lane, 0.85 + 0.1 * u_lane)
+            lat = side * (roads.curb_m[road] + sw * np.where(standing, stand_off, walk_off))
             r = rng.uniform(size=n)
             crossing = ~standing & (r < config.crossing_frac)
             jaywalk = ~standing & ~crossing & (r < config.crossing_frac + config.jaywalk_frac)
@@ -540,7 +545,10 @@ def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
             dw_mid = np.where(rng.uniform(size=n) < 0.35, rng.uniform(1.0, 8.0, n), 0.0)
             # crossing: to the curb of the crossed road, across, then on
             curb_o = roads.curb_m[1 - road]
-            c_pts = np.stack([along, -direction * curb_o, direction * curb_o,
+            # they wait spread over the sidewalk and up to 3 m back from the curb
+            lat = np.where(crossing, side * (roads.curb_m[road] + sw * rng.uniform(0.1, 0.9, n)), lat)
+            c_pts = np.stack([along, -direction * (curb_o + rng.uniform(0.2, 3.0, n)),
+                              direction * curb_o,
                               direction * (curb_o + walk_len)], 1)
             for j in range(n):
                 if standing[j]:
@@ -584,7 +592,7 @@ def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
     g = np.flatnonzero(rng.uniform(size=len(vd)) < config.group_prob)
     if len(g):
         offset = rng.normal(0, 0.5, (len(g), 2))
-        offset += 0.7 * offset / np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-6)
+        offset += 1.0 * offset / np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-6)
         wp = np.concatenate([wp, wp[g] + offset[:, None, :]])
         nw = np.concatenate([nw, nw[g]])
         dwl = np.concatenate([dwl, dwl[g]])

@@ -4,7 +4,7 @@ Prints p50 / p99 of ``KalmanTracker.step`` and of a naive per-track baseline mea
 run (AB3DMOT-style: one 6-state filter object per track, a Python loop over tracks for predict and
 update, all-pairs 3D GIoU from ``sttrack.geometry.iou``), and their ratio.
 
-    .venv/bin/python benchmarks/bench_kf.py [--frames 200] [--objects 100] [--clutter 50]
+    .venv/bin/python benchmarks/bench_kf.py [--frames 200] [--objects 110] [--clutter 130] [--config F]
 """
 
 from __future__ import annotations
@@ -102,9 +102,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--objects", type=int, default=110)
     ap.add_argument("--clutter", type=int, default=130)
+    ap.add_argument("--config", type=Path, default=None, help="KF config (default: shipped)")
     args = ap.parse_args()
     seg = scene(args.frames, args.objects, args.clutter)
-    kf = KalmanTracker.build()
+    kf = KalmanTracker.build(args.config)
+    print(f"kf config: {args.config or 'shipped'} (motion model {kf.config.motion_model.value}, "
+          f"association {kf.config.association.value})")
     timed(kf, scene(20, 10, 5), 0)  # compile numba kernels outside the measurement
     kf.reset()
     kf_ms = timed(kf, seg, warmup=20)

@@ -263,3 +263,54 @@ def test_state_head_reports_detector_motion():
     expected[4] = 0.0
     np.testing.assert_allclose(speed, expected, atol=1e-9)
     np.testing.assert_allclose(accel, 0.0, atol=1e-12)
+
+
+def test_compiled_filters_match_the_reference_algebra():
+    from sttrack.tracking.kalman import (
+        _axis_predict,
+        _axis_update,
+        _ctra_predict_inplace,
+        _ctra_update_inplace,
+        ctra_predict,
+        kalman_update,
+    )
+
+    rng = np.random.default_rng(0)
+    m = 7
+    a = rng.normal(size=(m, 6, 6))
+    cov = a @ a.transpose(0, 2, 1) + np.eye(6)
+    state = rng.normal(size=(m, 6))
+    q, q_yaw = rng.uniform(0.1, 2, m), rng.uniform(0.1, 2, m)
+    ref_s, ref_c = ctra_predict(state, cov, 0.1, q, q_yaw)
+    s2, c2 = state.copy(), cov.copy()
+    _ctra_predict_inplace(s2, c2, 0.1, q, q_yaw)
+    np.testing.assert_allclose(s2, ref_s, atol=1e-12)
+    np.testing.assert_allclose(c2, ref_c, atol=1e-10)
+    idx = np.array([1, 4, 6])
+    meas = rng.normal(size=(3, 3))
+    var = rng.uniform(0.1, 1, (3, 3))
+    ref_s, ref_c = kalman_update(s2[idx], c2[idx], meas, (0, 1, 2), var, angle_col=2)
+    _ctra_update_inplace(s2, c2, idx, meas, var)
+    np.testing.assert_allclose(s2[idx, :2], ref_s[:, :2], atol=1e-10)
+    np.testing.assert_allclose(np.cos(s2[idx, 2]), np.cos(ref_s[:, 2]), atol=1e-10)
+    np.testing.assert_allclose(c2[idx], ref_c, atol=1e-10)
+    # per-axis CA: block-diagonal covariance, same as the dense algebra
+    f, q_unit = linear_transition(0.1, MotionModel.CA)
+    cov = np.zeros((m, 6, 6))
+    for axis in (0, 1):
+        ix = np.array([axis, axis + 2, axis + 4])
+        b = rng.normal(size=(m, 3, 3))
+        cov[:, ix[:, None], ix[None, :]] = b @ b.transpose(0, 2, 1) + np.eye(3)
+    state = rng.normal(size=(m, 6))
+    ref_s = state @ f.T
+    ref_c = f @ cov @ f.T + q[:, None, None] * q_unit
+    ax = np.array([0, 2, 4])
+    _axis_predict(state, cov, f[np.ix_(ax, ax)].copy(), q_unit[np.ix_(ax, ax)].copy(), q)
+    np.testing.assert_allclose(state, ref_s, atol=1e-12)
+    np.testing.assert_allclose(cov, ref_c, atol=1e-10)
+    meas = rng.normal(size=(3, 2))
+    var = rng.uniform(0.1, 1, 3)
+    ref_s, ref_c = kalman_update(state[idx], cov[idx], meas, (0, 1), np.stack([var, var], 1))
+    _axis_update(state, cov, idx, meas, var)
+    np.testing.assert_allclose(state[idx], ref_s, atol=1e-10)
+    np.testing.assert_allclose(cov[idx], ref_c, atol=1e-10)

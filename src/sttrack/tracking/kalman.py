@@ -284,6 +284,120 @@ def ctra_predict(
     return new, 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
+@numba.njit(cache=True)
+def _ctra_predict_inplace(state: np.ndarray, cov: np.ndarray, dt: float, q: np.ndarray,
+                          q_yaw: np.ndarray) -> None:
+    """Compiled, in-place :func:`ctra_predict` (same algebra, one track at a time)."""
+    b00 = dt**3 / 3.0
+    b01 = dt**2 / 2.0
+    b11 = dt
+    jac = np.eye(6)
+    tmp = np.empty((6, 6))
+    for i in range(state.shape[0]):
+        th = state[i, 2]
+        v = state[i, 3]
+        om = state[i, 4]
+        a = state[i, 5]
+        thm = th + 0.5 * om * dt
+        d = v * dt + 0.5 * a * dt * dt
+        c = np.cos(thm)
+        s = np.sin(thm)
+        state[i, 0] += d * c
+        state[i, 1] += d * s
+        state[i, 2] = (th + om * dt + np.pi) % (2.0 * np.pi) - np.pi
+        state[i, 3] = v + a * dt
+        jac[0, 2] = -d * s
+        jac[0, 3] = dt * c
+        jac[0, 4] = -d * s * dt / 2.0
+        jac[0, 5] = c * dt * dt / 2.0
+        jac[1, 2] = d * c
+        jac[1, 3] = dt * s
+        jac[1, 4] = d * c * dt / 2.0
+        jac[1, 5] = s * dt * dt / 2.0
+        jac[2, 4] = dt
+        jac[3, 5] = dt
+        p = cov[i]
+        for r in range(6):
+            for k in range(6):
+                acc = 0.0
+                for m in range(6):
+                    acc += jac[r, m] * p[m, k]
+                tmp[r, k] = acc
+        for r in range(6):
+            for k in range(r, 6):
+                acc = 0.0
+                for m in range(6):
+                    acc += tmp[r, m] * jac[k, m]
+                p[r, k] = acc
+                p[k, r] = acc
+        pos_var = q[i] * dt**5 / 20.0
+        p[0, 0] += pos_var
+        p[1, 1] += pos_var
+        p[3, 3] += q[i] * b00
+        p[3, 5] += q[i] * b01
+        p[5, 3] += q[i] * b01
+        p[5, 5] += q[i] * b11
+        p[2, 2] += q_yaw[i] * b00
+        p[2, 4] += q_yaw[i] * b01
+        p[4, 2] += q_yaw[i] * b01
+        p[4, 4] += q_yaw[i] * b11
+
+
+@numba.njit(cache=True)
+def _ctra_update_inplace(state: np.ndarray, cov: np.ndarray, index: np.ndarray,
+                         measured: np.ndarray, var: np.ndarray) -> None:
+    """Compiled, in-place :func:`kalman_update` of ``[x, y, θ]`` (θ's innovation wrapped).
+
+    Args:
+        state: (M, 6), updated in place.
+        cov: (M, 6, 6), updated in place.
+        index: (K,) updated tracks.
+        measured: (K, 3) measured x, y, heading.
+        var: (K, 3) measurement variances.
+    """
+    sm = np.empty((3, 3))
+    inv = np.empty((3, 3))
+    gain = np.empty((6, 3))
+    innov = np.empty(3)
+    for k in range(len(index)):
+        i = index[k]
+        p = cov[i]
+        for r in range(3):
+            for c in range(3):
+                sm[r, c] = p[r, c]
+            sm[r, r] += var[k, r]
+            innov[r] = measured[k, r] - state[i, r]
+        innov[2] = (innov[2] + np.pi) % (2.0 * np.pi) - np.pi
+        det = (sm[0, 0] * (sm[1, 1] * sm[2, 2] - sm[1, 2] * sm[2, 1])
+               - sm[0, 1] * (sm[1, 0] * sm[2, 2] - sm[1, 2] * sm[2, 0])
+               + sm[0, 2] * (sm[1, 0] * sm[2, 1] - sm[1, 1] * sm[2, 0]))
+        inv[0, 0] = (sm[1, 1] * sm[2, 2] - sm[1, 2] * sm[2, 1]) / det
+        inv[0, 1] = (sm[0, 2] * sm[2, 1] - sm[0, 1] * sm[2, 2]) / det
+        inv[0, 2] = (sm[0, 1] * sm[1, 2] - sm[0, 2] * sm[1, 1]) / det
+        inv[1, 0] = (sm[1, 2] * sm[2, 0] - sm[1, 0] * sm[2, 2]) / det
+        inv[1, 1] = (sm[0, 0] * sm[2, 2] - sm[0, 2] * sm[2, 0]) / det
+        inv[1, 2] = (sm[0, 2] * sm[1, 0] - sm[0, 0] * sm[1, 2]) / det
+        inv[2, 0] = (sm[1, 0] * sm[2, 1] - sm[1, 1] * sm[2, 0]) / det
+        inv[2, 1] = (sm[0, 1] * sm[2, 0] - sm[0, 0] * sm[2, 1]) / det
+        inv[2, 2] = (sm[0, 0] * sm[1, 1] - sm[0, 1] * sm[1, 0]) / det
+        for r in range(6):
+            for c in range(3):
+                gain[r, c] = p[r, 0] * inv[0, c] + p[r, 1] * inv[1, c] + p[r, 2] * inv[2, c]
+        for r in range(6):
+            state[i, r] += gain[r, 0] * innov[0] + gain[r, 1] * innov[1] + gain[r, 2] * innov[2]
+        state[i, 2] = (state[i, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        # P -= K (H P); H P is the first three rows of P (read before writing).
+        hp = p[:3, :].copy()
+        for r in range(6):
+            for c in range(6):
+                p[r, c] -= gain[r, 0] * hp[0, c] + gain[r, 1] * hp[1, c] + gain[r, 2] * hp[2, c]
+        for r in range(6):
+            for c in range(r + 1, 6):
+                sym = 0.5 * (p[r, c] + p[c, r])
+                p[r, c] = sym
+                p[c, r] = sym
+
+
 def kalman_update(
     state: FloatArray,
     cov: FloatArray,
@@ -467,8 +581,7 @@ class KalmanTracker:
         types = self.life.types
         q = self._lookup["q"][types]
         if self._ctra:
-            self.state, self.cov = ctra_predict(self.state, self.cov, dt, q,
-                                                self._lookup["q_yaw"][types])
+            _ctra_predict_inplace(self.state, self.cov, dt, q, self._lookup["q_yaw"][types])
             return
         if self._axis_cache is None or self._axis_cache[0] != dt:
             f, q_unit = linear_transition(dt, self.config.motion_model)
@@ -543,9 +656,7 @@ class KalmanTracker:
             meas_yaw = flip_towards(boxes[:, 6], self.state[ti, 2])
             meas = np.column_stack([boxes[:, :2], meas_yaw])
             var = np.column_stack([r_pos2, r_pos2, self._lookup["r_yaw"][types] ** 2])
-            st, cv = kalman_update(self.state[ti], self.cov[ti], meas, (0, 1, 2), var, angle_col=2)
-            st[:, 2] = _wrap(st[:, 2])
-            self.state[ti], self.cov[ti] = st, cv
+            _ctra_update_inplace(self.state, self.cov, ti.astype(np.int64), meas, var)
         else:
             _axis_update(self.state, self.cov, ti.astype(np.int64),
                          np.ascontiguousarray(boxes[:, :2]), r_pos2)

@@ -143,6 +143,20 @@ def test_library_folder_api_matches_cli(folders, capsys, tmp_path):
     assert result.num_segments == 2
 
 
+@pytest.mark.parametrize("workers", [1, 2], ids=["in process", "two workers"])
+def test_second_pass_rereads_beyond_the_cache_bound(folders, monkeypatch, workers):
+    import importlib
+
+    evaluate_module = importlib.import_module("sttrack.metrics.evaluate")
+
+    data, tracks = folders
+    cached = evaluate_folder(data.root, tracks, progress=False, workers=workers)
+    monkeypatch.setattr(evaluate_module, "CACHE_BYTES", 0)
+    reread = evaluate_folder(data.root, tracks, progress=False, workers=workers)
+    assert reread.to_json() == cached.to_json()
+    assert np.array_equal(reread.identity, cached.identity) and cached.identity[0, 0] > 0
+
+
 def test_help(capsys):
     assert main(["eval", "--help"]) is None
     out = capsys.readouterr().out

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -237,11 +237,15 @@ def _check_track_frames(tracks: BoxTable, frames: np.ndarray, path: Path) -> Non
                          "segment's poses table", path=path, column="timestamp_micros", row=r)
 
 
-class _SequenceCache:
-    """Prepared segments kept between the two passes of an in-process evaluation (bounded)."""
+CACHE_BYTES = 512 * 2**20
+"""Prepared segments are kept between the two passes of :func:`evaluate_folder` up to this size."""
 
-    def __init__(self, max_bytes: int = 512 * 2**20) -> None:
-        self.max_bytes = max_bytes
+
+class _SequenceCache:
+    """Prepared segments kept between the two passes of an evaluation (bounded)."""
+
+    def __init__(self, max_bytes: int | None = None) -> None:
+        self.max_bytes = CACHE_BYTES if max_bytes is None else max_bytes
         self.nbytes = 0
         self.items: dict[str, dict[Any, ClassSequence]] = {}
 
@@ -258,13 +262,8 @@ class _SequenceCache:
         return seqs
 
 
-def _folder_segment(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig,
-                    identity_cutoffs: tuple[float, ...] | None, clear: bool,
-                    cache: _SequenceCache | None = None) -> EvalResult:
-    cached = None if cache is None else cache.pop(name)
-    if cached is not None:
-        return _segment_result(None, None, np.zeros(0, np.int64), level, config,
-                               identity_cutoffs, clear, seqs=cached)
+def _load_sequences(name: str, data_dir: str, tracks_dir: str, level: int, config: EvalConfig
+                    ) -> dict[Any, ClassSequence]:
     folder = DatasetFolder(data_dir)
     _, frames, _ = read_poses(folder.path(TableKind.POSES, name), name)
     labels_path = folder.path(TableKind.LABELS, name)
@@ -279,17 +278,23 @@ def _folder_segment(name: str, *, data_dir: str, tracks_dir: str, level: int, co
         _check_track_frames(tracks, frames, tracks_path)
     else:
         tracks = BoxTable.empty(TableKind.TRACKS)
-    seqs = build_sequences(labels, tracks, frames, level=level, config=config)
-    if cache is not None and identity_cutoffs is None:
-        cache.put(name, seqs)
-    return _segment_result(None, None, frames, level, config, identity_cutoffs, clear, seqs=seqs)
+    return build_sequences(labels, tracks, frames, level=level, config=config)
 
 
-def _sum(results: Iterable[EvalResult], start: EvalResult) -> EvalResult:
-    total = start
-    for r in results:
-        total = total.merge(r)
-    return total
+def _phase1(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig
+            ) -> tuple[str, EvalResult, dict[Any, ClassSequence]]:
+    """CLEAR counts of one segment, and its prepared sequences for the identity pass."""
+    seqs = _load_sequences(name, data_dir, tracks_dir, level, config)
+    empty = np.zeros(0, np.int64)
+    return name, _segment_result(None, None, empty, level, config, None, True, seqs=seqs), seqs
+
+
+def _phase2(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig,
+            identity_cutoffs: tuple[float, ...]) -> EvalResult:
+    """Identity counts of one segment at the given cutoffs (re-reading it)."""
+    seqs = _load_sequences(name, data_dir, tracks_dir, level, config)
+    return _segment_result(None, None, np.zeros(0, np.int64), level, config, identity_cutoffs,
+                           False, seqs=seqs)
 
 
 def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int = 2,
@@ -340,24 +345,30 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
     _warn_missing([n for n in names if n not in set(track_names)], str(tracks_root))
     common: dict[str, Any] = {"data_dir": str(data_dir), "tracks_dir": str(tracks_root),
                               "level": level, "config": config}
-    if workers <= 1 or len(names) <= 1:
-        common["cache"] = _SequenceCache()  # in this process: keep prepared segments for the second pass
-    phase1 = partial(_folder_segment, identity_cutoffs=None, clear=True, **common)
+    # The prepared segments of pass 1 come back to this process and are kept (up to a memory
+    # bound) for pass 2, which is cheap; segments beyond the bound are read again.
+    cache = _SequenceCache()
+    first = EvalResult.zeros(level, config)
     with tqdm(total=len(names), desc="eval: MOTA sweep", unit="seg", disable=not progress) as bar:
-        def tick(results: Iterable[EvalResult]) -> Iterable[EvalResult]:
-            for r in results:
-                bar.update(1)
-                yield r
-
-        first = _sum(tick(parallel_map(phase1, names, workers)), EvalResult.zeros(level, config))
+        for name, result, seqs in parallel_map(partial(_phase1, **common), names, workers):
+            first = first.merge(result)
+            cache.put(name, seqs)
+            bar.update(1)
     cutoffs = first.best_cutoffs()
-    phase2 = partial(_folder_segment, identity_cutoffs=cutoffs, clear=False, **common)
+    second = EvalResult.zeros(level, config, cutoffs)
+    empty = np.zeros(0, np.int64)
     with tqdm(total=len(names), desc="eval: IDF1/HOTA", unit="seg", disable=not progress) as bar:
-        def tick2(results: Iterable[EvalResult]) -> Iterable[EvalResult]:
-            for r in results:
-                bar.update(1)
-                yield r
-
-        second = _sum(tick2(parallel_map(phase2, names, workers)),
-                      EvalResult.zeros(level, config, cutoffs))
+        again = []
+        for name in names:
+            seqs = cache.pop(name)
+            if seqs is None:
+                again.append(name)
+                continue
+            second = second.merge(_segment_result(None, None, empty, level, config, cutoffs,
+                                                  False, seqs=seqs))
+            bar.update(1)
+        for result in parallel_map(partial(_phase2, identity_cutoffs=cutoffs, **common), again,
+                                   workers):
+            second = second.merge(result)
+            bar.update(1)
     return dataclasses.replace(second, clear=first.clear)

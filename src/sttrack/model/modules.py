@@ -5,9 +5,11 @@
   point, size, heading, appearance with presence flag, detector motion with presence flag, time
   offset, score, type) -> ``D``-dim embedding.
 - **Temporal Fusion (TF)**: the T history embeddings plus a sinusoidal encoding of their time
-  offsets, and one learned aggregation token, go through ``tf_layers`` pre-norm self-attention
-  layers; padded history slots (short tracks) are masked as keys, so they never reach a valid
-  token. The aggregation token's output is the track query ``Q`` (B, D).
+  offsets, and one learned aggregation token, go through ``tf_layers - 1`` pre-norm
+  self-attention layers and a last layer computed for the aggregation token only (its other
+  outputs would be unused); padded history slots (short tracks, gaps at the end of the window)
+  are masked as keys, so they never reach a valid token. The aggregation token's output is the
+  track query ``Q`` (B, D).
 - **Track State Decoder (TSD)**: MLP(Q) -> state ``[x, y, vx, vy, ax, ay]`` at the query time.
 - **Track-Detection Interaction (TDI)**: the query and its K context-detection embeddings go
   through ``tdi_layers`` transformer layers (padded context slots masked as keys); an MLP over each
@@ -48,9 +50,9 @@ class ModelConfig(FrozenConfig):
         time_freqs: sinusoid frequencies of the time encoding.
     """
 
-    d_model: int = 64
+    d_model: int = 48
     heads: int = 4
-    ff_dim: int = 128
+    ff_dim: int = 96
     tf_layers: int = 2
     tdi_layers: int = 1
     track_length: int = 10
@@ -69,6 +71,30 @@ class ModelConfig(FrozenConfig):
 
 def _mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, d_hidden), nn.GELU(), nn.Linear(d_hidden, d_out))
+
+
+class _PoolLayer(nn.Module):
+    """A pre-norm transformer layer computed for the first (aggregation) token only.
+
+    The last TF layer's other outputs are never used, so only the aggregation token's query,
+    attention and feed-forward are computed (keys and values still come from every valid token).
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        d = cfg.d_model
+        self.norm_q = nn.LayerNorm(d)
+        self.norm_kv = nn.LayerNorm(d)
+        self.attn = nn.MultiheadAttention(d, cfg.heads, dropout=0.0, batch_first=True)
+        self.norm_ff = nn.LayerNorm(d)
+        self.ff = _mlp(d, cfg.ff_dim, d)
+
+    def forward(self, tokens: torch.Tensor, pad: torch.Tensor) -> torch.Tensor:
+        """tokens: (B, L, D), pad: (B, L) True for padding -> (B, D) first-token output."""
+        q = tokens[:, :1]
+        kv = self.norm_kv(tokens)
+        h = q + self.attn(self.norm_q(q), kv, kv, key_padding_mask=pad, need_weights=False)[0]
+        return (h + self.ff(self.norm_ff(h)))[:, 0]  # type: ignore[no-any-return]
 
 
 def _layers(cfg: ModelConfig, n: int) -> nn.TransformerEncoder:
@@ -96,7 +122,8 @@ class STTModel(nn.Module):
             "freqs", torch.exp(torch.linspace(math.log(0.5), math.log(20.0), config.time_freqs)),
             persistent=False)
         self.agg_token = nn.Parameter(torch.zeros(1, 1, d))
-        self.fusion = _layers(config, config.tf_layers)
+        self.fusion = _layers(config, config.tf_layers - 1) if config.tf_layers > 1 else None
+        self.pool = _PoolLayer(config)
         self.query_norm = nn.LayerNorm(d)
         self.tsd = _mlp(d, d, 6)
         self.query_type = nn.Parameter(torch.zeros(1, 1, d))
@@ -137,8 +164,9 @@ class STTModel(nn.Module):
         tokens = torch.cat([self.agg_token.expand(b, -1, -1), tokens], dim=1)
         pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=hist_valid.device),
                          ~hist_valid], dim=1)
-        out = self.fusion(tokens, src_key_padding_mask=pad)
-        return self.query_norm(out[:, 0])
+        if self.fusion is not None:
+            tokens = self.fusion(tokens, src_key_padding_mask=pad)
+        return self.query_norm(self.pool(tokens, pad))
 
     def decode_state(self, queries: torch.Tensor) -> torch.Tensor:
         """TSD. queries: (B, D) -> (B, 6) state at the query time (reference frame)."""

@@ -87,8 +87,8 @@ class TrainConfig(FrozenConfig):
     batch_size: int = 512
     lr: float = 1e-3
     weight_decay: float = 0.03
-    warmup_steps: int = 1000
-    lr_end_factor: float = 0.5
+    warmup_steps: int = 500
+    lr_end_factor: float = 0.1
     grad_clip: float = 1.0
     joint: bool = True
     head_fraction: float = 0.25

@@ -1,0 +1,279 @@
+"""The online STT tracker (paper §III-D, DESIGN §7), ``sttrack track --tracker stt``.
+
+Per frame t, batched over all M live tracks (no per-track Python loop):
+
+1. **Context.** Each track's cached state at the previous frame (from TSD) is extrapolated to t
+   (constant acceleration); the frame's detections of the same type within ``context_radius_m``
+   of that prediction, at most K nearest, are its context set.
+2. **TDI.** One batched call: every track's cached query cross-attends to its context detections
+   (features from :func:`sttrack.model.features.detection_features`, in the track's reference
+   frame of the previous frame — exactly as in training) and gives association probabilities.
+3. **Assignment.** The probabilities fill an (M, N) matrix (zero outside the contexts); a
+   class-gated Hungarian assignment (:func:`sttrack.tracking.association.assign`) on
+   ``1 - probability`` keeps pairs above ``assoc_threshold``.
+4. **Life cycle** (:class:`sttrack.tracking.lifecycle.Lifecycle`): matched tracks append the
+   detection to their history; unmatched tracks coast (and die after ``max_age`` misses);
+   unmatched detections above the birth score start tracks, with zero velocity and acceleration.
+5. **New queries.** DE + TF over every track's history with the query time t (one batched call)
+   give the queries cached for the next frame, and TSD on them gives the written state at t
+   (the paper: TSD on the updated query is slightly better than TDI's state).
+
+Tracking runs in the world frame (:func:`sttrack.tracking.base.detections_in_world`), and
+:func:`sttrack.tracking.base.tracks_table` writes vehicle-frame boxes and motion. The written box
+takes x, y from the state and z, size, heading from the track's last detection.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sttrack.data.io import BoxTable, Frame
+from sttrack.errors import InputError
+from sttrack.geometry.transforms import pose_yaw
+from sttrack.model.checkpoint import load_model
+from sttrack.model.features import WORLD_DIM, detection_features, states_to_world, world_records
+from sttrack.tracking.association import assign
+from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
+from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
+from sttrack.types import FrozenConfig
+
+DEFAULT_CHECKPOINT = "stt_default.pt"
+
+
+def packaged_checkpoint_path() -> Path:
+    """The checkpoint shipped in the package (``sttrack/resources/stt_default.pt``)."""
+    return Path(str(resources.files("sttrack") / "resources" / DEFAULT_CHECKPOINT))
+
+
+@dataclasses.dataclass(frozen=True)
+class STTConfig(FrozenConfig):
+    """Settings of the online STT tracker (TOML table ``[stt]``).
+
+    Attributes:
+        lifecycle: birth, confirmation, coasting and death.
+        assoc_threshold: lowest association probability that assigns a detection to a track.
+        min_score: detections below this score are ignored.
+        context_radius_m: context search radius around each track's prediction (0: the radius
+            the checkpoint was trained with).
+        new_track_zero_motion: new tracks start with zero velocity and acceleration (paper).
+        use_appearance: feed appearance embeddings to the model (False: run as if absent).
+        threads: torch CPU threads (0: leave torch's setting).
+    """
+
+    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.5, min_hits=2, max_age=3,
+                                                 max_coast_output=2, score_decay=0.8)
+    assoc_threshold: float = 0.3
+    min_score: float = 0.1
+    context_radius_m: float = 0.0
+    new_track_zero_motion: bool = True
+    use_appearance: bool = True
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.assoc_threshold < 1.0:
+            raise ValueError("assoc_threshold must be in (0, 1)")
+        if self.context_radius_m < 0 or self.threads < 0:
+            raise ValueError("context_radius_m and threads must be >= 0")
+
+
+class STTTracker:
+    """The ``stt`` tracker (see the module docstring).
+
+    Args:
+        model: a trained network, or a checkpoint path.
+        config: tracker settings.
+        context_radius_m: the checkpoint's training context radius (used when the config's is 0).
+    """
+
+    name = "stt"
+
+    def __init__(self, model: torch.nn.Module, config: STTConfig | None = None,
+                 context_radius_m: float = 6.0) -> None:
+        self.config = config or STTConfig()
+        if self.config.threads:
+            torch.set_num_threads(self.config.threads)
+        self.model = model.eval()
+        mc = model.config  # type: ignore[attr-defined]
+        self.track_length = int(mc.track_length)
+        self.context_size = int(mc.context_size)
+        self.appearance_dim = int(mc.appearance_dim)
+        self.radius = self.config.context_radius_m or context_radius_m
+        self.life = Lifecycle(self.config.lifecycle)
+        self.reset()
+
+    @classmethod
+    def build(cls, config_path: Path | None = None, checkpoint: Path | None = None) -> STTTracker:
+        """Registry entry point: ``[stt]`` from ``config_path``, weights from ``checkpoint``.
+
+        Raises:
+            InputError: bad config or checkpoint; no shipped checkpoint.
+        """
+        config = STTConfig()
+        if config_path is not None:
+            from sttrack.tracking.kalman import load_section
+
+            config = STTConfig.from_dict(load_section(Path(config_path), "stt"),
+                                         where=str(config_path))
+        path = packaged_checkpoint_path() if checkpoint is None else Path(checkpoint)
+        if checkpoint is None and not path.is_file():
+            raise InputError("this installation ships no STT checkpoint; pass --checkpoint",
+                             path=path)
+        model, payload = load_model(path)
+        radius = float(payload.get("train_config", {}).get("samples", {}).get(
+            "context_radius_m", 6.0))
+        return cls(model, config, context_radius_m=radius)
+
+    def reset(self) -> None:
+        """Forgets all tracks (call between segments)."""
+        t, f = self.track_length, self.appearance_dim
+        self.life.reset()
+        self.hist_rec = np.zeros((0, t, WORLD_DIM))
+        self.hist_app = np.zeros((0, t, f), np.float32)
+        self.hist_time = np.zeros((0, t))
+        self.hist_valid = np.zeros((0, t), bool)
+        self.box_w = np.zeros((0, 7))
+        self.state_w = np.zeros((0, 6))
+        self.origin = np.zeros((0, 3))
+        self.query = torch.zeros(0, self.model.config.d_model)  # type: ignore[attr-defined]
+        self.yaw_ref = 0.0
+        self.tau_s = 0.0
+        self.first_micros: int | None = None
+        self.last_micros: int | None = None
+
+    def _appearance(self, features: np.ndarray, n: int) -> np.ndarray:
+        f = self.appearance_dim
+        if f == 0 or not self.config.use_appearance or features.shape[1] == 0:
+            return np.full((n, f), np.nan, np.float32)
+        if features.shape[1] != f:
+            raise InputError(f"detections carry {features.shape[1]}-dim features but the STT "
+                             f"checkpoint expects {f}; set use_appearance = false in [stt] to "
+                             "run without them", column="features")
+        return features.astype(np.float32)
+
+    def _associate(self, rec: np.ndarray, app: np.ndarray, types: np.ndarray, usable: np.ndarray,
+                   t_now: float) -> tuple[np.ndarray, np.ndarray]:
+        m, n = len(self.life), len(rec)
+        empty = np.zeros(0, np.int64)
+        if m == 0 or n == 0 or not usable.any():
+            return empty, empty
+        dt = t_now - self.tau_s
+        s = self.state_w
+        pred = s[:, :2] + s[:, 2:4] * dt + 0.5 * s[:, 4:6] * dt * dt
+        dist = np.hypot(pred[:, None, 0] - rec[None, :, 0], pred[:, None, 1] - rec[None, :, 1])
+        ok = (dist < self.radius) & (self.life.types[:, None] == types[None, :]) & usable[None, :]
+        active = np.flatnonzero(ok.any(axis=1))
+        if len(active) == 0:
+            return empty, empty
+        ok = ok[active]
+        k = min(self.context_size, int(ok.sum(axis=1).max()))
+        nearest = np.argsort(np.where(ok, dist[active], np.inf), axis=1, kind="stable")[:, :k]
+        valid = np.take_along_axis(ok, nearest, axis=1)
+        feats = detection_features(rec[nearest], app[nearest], np.full(nearest.shape, dt),
+                                   self.origin[active, None, :], self.yaw_ref)
+        feats[~valid] = 0.0
+        with torch.inference_mode():
+            logits, _ = self.model.interact(self.query[active], torch.from_numpy(feats),  # type: ignore[operator]
+                                            torch.from_numpy(valid))
+            prob = torch.sigmoid(logits).numpy().astype(np.float64)
+        cost = np.full((m, n), np.inf)
+        rows = np.broadcast_to(active[:, None], nearest.shape)
+        cost[rows[valid], nearest[valid]] = 1.0 - prob[valid]
+        a = assign(cost, self.life.types, types, 1.0 - self.config.assoc_threshold)
+        return a.tracks, a.detections
+
+    def _keep(self, mask: np.ndarray) -> None:
+        for name in ("hist_rec", "hist_app", "hist_time", "hist_valid", "box_w"):
+            setattr(self, name, getattr(self, name)[mask])
+
+    def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
+        """DE + TF over every history with query time t; TSD -> states at t (world frame)."""
+        m = len(self.life)
+        self.tau_s, self.yaw_ref = t_now, yaw_ref
+        if m == 0:
+            self.state_w = np.zeros((0, 6))
+            self.origin = np.zeros((0, 3))
+            self.query = self.query[:0]
+            return
+        t_eff = int(self.hist_valid.sum(axis=1).max())
+        valid = self.hist_valid[:, :t_eff]
+        self.origin = self.hist_rec[:, 0, :3].copy()
+        dt = np.where(valid, self.hist_time[:, :t_eff] - t_now, 0.0)
+        feats = detection_features(self.hist_rec[:, :t_eff], self.hist_app[:, :t_eff], dt,
+                                   self.origin[:, None, :], yaw_ref)
+        feats[~valid] = 0.0
+        with torch.inference_mode():
+            q = self.model.track_queries(torch.from_numpy(feats), torch.from_numpy(valid),  # type: ignore[operator]
+                                         torch.from_numpy(dt.astype(np.float32)))
+            state_ref = self.model.decode_state(q).numpy().astype(np.float64)  # type: ignore[operator]
+        self.query = q
+        self.state_w = states_to_world(state_ref, self.origin, yaw_ref)
+        if self.config.new_track_zero_motion:
+            new = self.life.hits == 1
+            self.state_w[new, :2] = self.origin[new, :2]
+            self.state_w[new, 2:] = 0.0
+
+    def step(self, frame: Frame) -> BoxTable:
+        """Consumes one frame and returns its confirmed tracks (vehicle frame).
+
+        Args:
+            frame: the next frame of the segment.
+
+        Returns:
+            TRACKS-kind table of the frame's confirmed tracks.
+        """
+        check_frame_order(self.last_micros, frame)
+        if self.first_micros is None:
+            self.first_micros = frame.timestamp_micros
+        self.last_micros = frame.timestamp_micros
+        t_now = (frame.timestamp_micros - self.first_micros) * 1e-6
+        det = detections_in_world(frame)
+        n = len(det)
+        rec = world_records(det.boxes, det.speed, det.accel, det.types, det.scores)
+        app = self._appearance(det.features, n)
+        usable = det.scores >= self.config.min_score
+
+        ti, di = self._associate(rec, app, det.types, usable, t_now)
+        self.life.update(ti, det.scores[di])
+        if len(ti):
+            for name, value in (("hist_rec", rec[di]), ("hist_app", app[di]),
+                                ("hist_time", np.full(len(di), t_now)),
+                                ("hist_valid", np.ones(len(di), bool))):
+                arr = getattr(self, name)
+                arr[ti, 1:] = arr[ti, :-1]
+                arr[ti, 0] = value
+            self.box_w[ti] = det.boxes[di]
+        keep = self.life.compact()
+        self._keep(keep)
+
+        free = np.ones(n, bool)
+        free[di] = False
+        new = np.flatnonzero(free & usable)
+        new = new[self.life.birth_mask(det.scores[new])]
+        if len(new):
+            self.life.birth(det.types[new], det.scores[new])
+            b, t, f = len(new), self.track_length, self.appearance_dim
+            hist_rec = np.zeros((b, t, WORLD_DIM))
+            hist_rec[:, 0] = rec[new]
+            hist_app = np.zeros((b, t, f), np.float32)
+            hist_app[:, 0] = app[new]
+            hist_time = np.zeros((b, t))
+            hist_time[:, 0] = t_now
+            hist_valid = np.zeros((b, t), bool)
+            hist_valid[:, 0] = True
+            self.hist_rec = np.concatenate([self.hist_rec, hist_rec])
+            self.hist_app = np.concatenate([self.hist_app, hist_app])
+            self.hist_time = np.concatenate([self.hist_time, hist_time])
+            self.hist_valid = np.concatenate([self.hist_valid, hist_valid])
+            self.box_w = np.concatenate([self.box_w, det.boxes[new]])
+
+        self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
+        out = np.flatnonzero(self.life.output_mask())
+        boxes = self.box_w[out].copy()
+        boxes[:, :2] = self.state_w[out, :2]
+        return tracks_table(frame, self.life.id_strings(out), self.life.types[out], boxes,
+                            self.life.scores[out], self.state_w[out, 2:4], self.state_w[out, 4:6])

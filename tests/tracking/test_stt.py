@@ -1,0 +1,164 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sttrack.cli import main
+from sttrack.data.io import BoxTable, DatasetFolder, read_tracks_folder
+from sttrack.data.schema import TableKind
+from sttrack.errors import InputError
+from sttrack.model.checkpoint import load_model
+from sttrack.model.modules import ModelConfig
+from sttrack.tracking.base import build_tracker, track_segment
+from sttrack.tracking.stt import STTConfig, STTTracker, packaged_checkpoint_path
+from sttrack.training.loop import TrainConfig, train
+from sttrack.training.samples import SampleConfig
+from tests.training.synthetic import labelled_segment
+
+SHIPPED = packaged_checkpoint_path()
+needs_shipped = pytest.mark.skipif(not SHIPPED.is_file(), reason="no shipped checkpoint yet")
+
+
+def _tiny_checkpoint(root, track_length):
+    folder = DatasetFolder(root / f"data{track_length}")
+    for i in range(2):
+        folder.write_segment(labelled_segment(f"s{i}", frames=20, objects=5, seed=1100 + i))
+    cfg = TrainConfig(model=ModelConfig(d_model=16, heads=2, ff_dim=32, tf_layers=2),
+                      samples=SampleConfig(track_length=track_length, context_size=8),
+                      steps=30, batch_size=32, lr=3e-3, warmup_steps=5, val_every=0,
+                      checkpoint_every=0, threads=1, val_fraction=0.0)
+    out = root / f"t{track_length}.pt"
+    train(folder.root, out, cfg, log_dir="", progress=False, cache_dir=root / "cache")
+    return out
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    return _tiny_checkpoint(tmp_path_factory.mktemp("stt"), 3)
+
+
+def _tracker(path, **kw):
+    model, payload = load_model(path)
+    return STTTracker(model, STTConfig(**kw))
+
+
+def _frame(seg, i, detections=None):
+    f = list(seg.frames())[i]
+    return f if detections is None else dataclasses.replace(f, detections=detections)
+
+
+def test_track_segment_shapes_ids_and_frames(ckpt):
+    seg = labelled_segment("e2e", frames=25, objects=6, seed=7)
+    tracker = _tracker(ckpt)
+    assert tracker.track_length == 3  # a checkpoint trained with another T
+    tracks, ms = track_segment(tracker, seg)
+    assert len(ms) == 25 and len(tracks) > 0
+    assert set(tracks.timestamps_micros) <= set(seg.timestamps_micros)
+    for ts in np.unique(tracks.timestamps_micros):
+        ids = tracks.object_ids[tracks.timestamps_micros == ts]
+        assert len(set(ids)) == len(ids)
+    assert np.isfinite(tracks.speed).all() and np.isfinite(tracks.accel).all()
+    assert tracker.hist_rec.shape[1] == 3
+
+
+def test_deterministic(ckpt):
+    seg = labelled_segment("det", frames=20, objects=6, seed=8)
+    a, _ = track_segment(_tracker(ckpt), seg)
+    b, _ = track_segment(_tracker(ckpt), seg)
+    np.testing.assert_array_equal(a.boxes, b.boxes)
+    np.testing.assert_array_equal(a.speed, b.speed)
+    np.testing.assert_array_equal(a.object_ids, b.object_ids)
+
+
+def test_empty_frame_then_recovery(ckpt):
+    seg = labelled_segment("gap", frames=8, objects=3, seed=9, fp_per_frame=0.0, miss_rate=0.0)
+    tracker = _tracker(ckpt, lifecycle=STTConfig().lifecycle.replace(max_age=3, min_hits=1))
+    for i in range(5):
+        before = tracker.step(_frame(seg, i))
+    ids_before = set(before.object_ids)
+    empty = tracker.step(_frame(seg, 5, BoxTable.empty(TableKind.DETECTIONS, feature_dim=4)))
+    assert len(tracker.life) >= 3  # tracks coast through the empty frame
+    assert set(empty.object_ids) <= ids_before
+    assert (tracker.life.misses >= 1).all()
+
+
+def test_hundreds_of_detections(ckpt):
+    seg = labelled_segment("crowd", frames=3, objects=300, seed=10, fp_per_frame=100.0)
+    tracker = _tracker(ckpt)
+    for f in seg.frames():
+        out = tracker.step(f)
+    assert len(seg.detections) / 3 > 300
+    assert len(tracker.life) > 200 and len(out) > 0
+
+
+def test_no_features_and_feature_size_mismatch(ckpt):
+    seg = labelled_segment("nofeat", frames=6, objects=4, seed=11)
+    det = seg.detections
+    no_feat = dataclasses.replace(det, features=np.full((len(det), 0), np.nan, np.float32))
+    tracks, _ = track_segment(_tracker(ckpt), dataclasses.replace(seg, detections=no_feat))
+    assert len(tracks) > 0
+    wrong = dataclasses.replace(det, features=np.zeros((len(det), 7), np.float32))
+    with pytest.raises(InputError, match="7-dim features"):
+        track_segment(_tracker(ckpt), dataclasses.replace(seg, detections=wrong))
+    tracks, _ = track_segment(_tracker(ckpt, use_appearance=False),
+                              dataclasses.replace(seg, detections=wrong))
+    assert len(tracks) > 0
+
+
+def test_frames_out_of_order(ckpt):
+    seg = labelled_segment("order", frames=3, objects=2, seed=12)
+    tracker = _tracker(ckpt)
+    tracker.step(_frame(seg, 1))
+    with pytest.raises(InputError, match="strictly increasing"):
+        tracker.step(_frame(seg, 0))
+
+
+def test_build_with_config_and_bad_checkpoint(ckpt, tmp_path):
+    cfg = tmp_path / "stt.toml"
+    cfg.write_text("[stt]\nassoc_threshold = 0.6\n[stt.lifecycle]\nmin_hits = 3\n")
+    tracker = build_tracker("stt", cfg, ckpt)
+    assert tracker.config.assoc_threshold == 0.6 and tracker.config.lifecycle.min_hits == 3
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"nope")
+    with pytest.raises(InputError, match="bad.pt"):
+        build_tracker("stt", None, bad)
+
+
+@needs_shipped
+def test_shipped_checkpoint_end_to_end(tmp_path):
+    from sttrack.data.simulate import simulate_dataset
+
+    data = tmp_path / "data"
+    simulate_dataset(data, scenes=1, frames=40, seed=1999, detector="strong", workers=1)
+    main(["track", "--data", str(data), "--tracker", "stt", "--out", str(tmp_path / "tracks"),
+          "--stats", str(tmp_path / "stats.json")])
+    tracks = read_tracks_folder(tmp_path / "tracks")
+    seg = DatasetFolder(data).read_segment(DatasetFolder(data).segment_names()[0])
+    t = tracks[seg.name]
+    assert len(t) > 0
+    # Most confirmed tracks sit on a gt object (within 1.5 m in the same frame).
+    lab = seg.labels
+    near = []
+    for ts in np.unique(t.timestamps_micros)[10:]:
+        tb, lb = t.boxes[t.timestamps_micros == ts], lab.boxes[lab.timestamps_micros == ts]
+        d = np.hypot(tb[:, None, 0] - lb[None, :, 0], tb[:, None, 1] - lb[None, :, 1])
+        near.append(d.min(axis=1) < 1.5)
+    assert np.concatenate(near).mean() > 0.8
+
+
+@needs_shipped
+def test_shipped_checkpoint_estimates_constant_velocity():
+    model, _ = load_model(SHIPPED)
+    f = model.config.appearance_dim
+    seg = labelled_segment("cv", frames=30, objects=6, seed=13, fp_per_frame=0.0, miss_rate=0.0,
+                           noise_m=0.05, feature_dim=f)
+    tracker = STTTracker(model)
+    frames = list(seg.frames())
+    for fr in frames:
+        out = tracker.step(fr)
+    lab = seg.labels.take(seg.labels.timestamps_micros == frames[-1].timestamp_micros)
+    d = np.hypot(out.boxes[:, None, 0] - lab.boxes[None, :, 0],
+                 out.boxes[:, None, 1] - lab.boxes[None, :, 1])
+    j = d.argmin(axis=1)
+    err = np.linalg.norm(out.speed - lab.speed[j], axis=1)
+    assert len(out) >= 5 and np.median(err) < 1.0

@@ -157,7 +157,8 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                         dyw = py[j] - py[i]
                         dx = ci * dxw + si * dyw
                         dy = -si * dxw + ci * dyw
-                        if -45.0 < dx < 10.0 and abs(dy + d0[i]) < 2.0 and math.cos(
+                        # gap acceptance: nobody beside or within 1.2 s (+5 m) behind
+                        if -(5.0 + 1.2 * v[j]) < dx < 7.0 and abs(dy + d0[i]) < 2.0 and math.cos(
                                 ph[j] - ph[i]) > 0.5:
                             clear = False
                             break

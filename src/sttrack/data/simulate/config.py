@@ -190,7 +190,7 @@ class SimConfig(FrozenConfig):
     parking_occupancy: tuple[float, float] = (0.25, 0.65)
     parking_lot_prob: float = 0.2
     moving_spacing_m: tuple[float, float] = (16.0, 38.0)
-    turn_probs: tuple[float, float] = (0.15, 0.12)
+    turn_probs: tuple[float, float] = (0.2, 0.15)
     lane_change_prob: float = 0.12
     pullouts: tuple[int, int] = (1, 3)
     long_vehicle_prob: float = 0.06

@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sttrack.cli import main
+from sttrack.errors import InputError
+from sttrack.pipeline import RUN_MARKER, staged_output
+
+
+def test_staged_output_replaces_only_previous_runs(tmp_path):
+    out = tmp_path / "run"
+    with staged_output(out, replace_previous_run=True) as tmp:
+        (tmp / "a.txt").write_text("1")
+    assert (out / "a.txt").read_text() == "1" and (out / RUN_MARKER).exists()
+    with staged_output(out, replace_previous_run=True) as tmp:
+        (tmp / "b.txt").write_text("2")
+    assert not (out / "a.txt").exists() and (out / "b.txt").exists()
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "precious.txt").write_text("keep")
+    with pytest.raises(InputError, match="not empty"), staged_output(other, True):
+        pass
+    assert (other / "precious.txt").read_text() == "keep"
+
+
+def test_failed_run_leaves_nothing(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError), staged_output(out, replace_previous_run=True) as tmp:
+        (tmp / "half.txt").write_text("x")
+        raise RuntimeError("boom")
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_demo_baselines_tables_and_report(tmp_path, capsys):
+    out = tmp_path / "demo"
+    main(["demo", "--out", str(out), "--scenes", "1", "--frames", "40", "--workers", "1",
+          "--trackers", "kf,state-head"])
+    printed = capsys.readouterr().out
+    assert "Table I" in printed and "Table II" in printed
+    assert "kf" in printed and "state-head" in printed
+    for name in ("kf", "state-head"):
+        result = json.loads((out / "eval" / f"{name}.json").read_text())
+        assert result["level"] == 2 and "vehicle" in result["classes"]
+        # A working tracker on the strong profile lands far from both 0 and 1 (the paper: 0.565).
+        assert 0.2 < result["classes"]["vehicle"]["mota"] < 0.9
+    report = (out / "report" / "report.md").read_text()
+    assert "Setup" in report and "bev_kf.png" in report
+    assert (out / "report" / "bev_state-head.png").stat().st_size > 10_000
+
+
+def test_demo_rejects_unknown_tracker(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["demo", "--out", str(tmp_path / "d"), "--trackers", "kf,nope"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown tracker(s) nope" in err and err.count("\n") == 1
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow
+def test_demo_all_trackers_with_shipped_checkpoint(tmp_path, capsys):
+    out = tmp_path / "demo"
+    main(["demo", "--out", str(out), "--scenes", "2", "--frames", "80"])
+    printed = capsys.readouterr().out
+    assert "stt" in printed
+    assert (out / "eval" / "stt.json").exists()

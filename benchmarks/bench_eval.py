@@ -93,6 +93,7 @@ def generate(root: Path, segments: int, frames: int, objects: int, seed: int = 0
                 track_id[o] = next_id
                 next_id += 1
             k = np.searchsorted(vis, det)
+            state_noise = np.where(types[det] == 1, 0.4, 0.15)
             noisy = boxes[k].copy()
             noisy[:, :2] += rng.normal(0, 0.15, (len(det), 2))
             noisy[:, 3:6] *= rng.normal(1, 0.03, (len(det), 3))
@@ -106,8 +107,10 @@ def generate(root: Path, segments: int, frames: int, objects: int, seed: int = 0
                 np.r_[types[det], np.ones(n_fp, int)],
                 np.vstack([noisy, fp]),
                 np.r_[rng.beta(5, 2, len(det)), rng.beta(2, 5, n_fp)].astype(np.float32),
-                np.vstack([v[k] + rng.normal(0, 0.4, (len(det), 2)), np.zeros((n_fp, 2))]),
-                np.vstack([accel[det] + rng.normal(0, 0.4, (len(det), 2)), np.zeros((n_fp, 2))]),
+                np.vstack([v[k] + state_noise[:, None] * rng.normal(0, 1, (len(det), 2)),
+                           np.zeros((n_fp, 2))]),
+                np.vstack([accel[det] + state_noise[:, None] * rng.normal(0, 1, (len(det), 2)),
+                           np.zeros((n_fp, 2))]),
             ))
         cat = [np.concatenate(c) for c in zip(*lab_rows, strict=True)]
         labels = BoxTable.from_columns(TableKind.LABELS, cat[0], cat[3], cat[2], speed=cat[4],

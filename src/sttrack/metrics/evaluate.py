@@ -358,14 +358,14 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
     second = EvalResult.zeros(level, config, cutoffs)
     empty = np.zeros(0, np.int64)
     with tqdm(total=len(names), desc="eval: IDF1/HOTA", unit="seg", disable=not progress) as bar:
-        again = []
+        again: list[str] = []
         for name in names:
-            seqs = cache.pop(name)
-            if seqs is None:
+            kept = cache.pop(name)
+            if kept is None:
                 again.append(name)
                 continue
             second = second.merge(_segment_result(None, None, empty, level, config, cutoffs,
-                                                  False, seqs=seqs))
+                                                  False, seqs=kept))
             bar.update(1)
         for result in parallel_map(partial(_phase2, identity_cutoffs=cutoffs, **common), again,
                                    workers):

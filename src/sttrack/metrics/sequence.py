@@ -124,8 +124,12 @@ class ClassSequence:
         """
         gt_names: dict[object, int] = {}
         pr_names: dict[object, int] = {}
-        gt_code, pr_code, pr_score = [], [], []
-        eg, ep, ew = [], [], []
+        gt_code: list[int] = []
+        pr_code: list[int] = []
+        pr_score: list[float] = []
+        eg: list[np.ndarray] = []
+        ep: list[np.ndarray] = []
+        ew: list[np.ndarray] = []
         gt_off = [0]
         pr_off = [0]
         edge_off = [0]

@@ -31,7 +31,7 @@ Candidates = Callable[[Any], list[Any]]
 
 
 def _scaled(*factors: float) -> Candidates:
-    return lambda v: [float(np.float64(v) * f) for f in factors]
+    return lambda v: [float(f"{float(v) * f:.4g}") for f in factors]  # 4 significant digits
 
 
 def _grid(*values: Any) -> Candidates:
@@ -43,7 +43,7 @@ _CLASS_SPACE: list[tuple[str, Candidates]] = [
     ("r_pos", _scaled(0.5, 0.75, 1.5, 2.0)),
     ("p0_vel", _scaled(0.25, 0.5, 2.0)),
     ("p0_acc", _scaled(0.25, 0.5, 2.0)),
-    ("giou_min", _grid(-0.9, -0.7, -0.5, -0.3, -0.1, 0.1)),
+    ("giou_min", _grid(-0.9, -0.7, -0.5, -0.3, -0.1, 0.1, 0.3)),
     ("smooth_size", _grid(0.1, 0.2, 0.3, 0.5, 1.0)),
 ]
 
@@ -54,7 +54,7 @@ SEARCH_SPACE: list[tuple[str, Candidates]] = [
     ("two_stage", _grid(True, False)),
     ("lifecycle.birth_score", _grid(0.3, 0.4, 0.5, 0.6, 0.7)),
     ("lifecycle.min_hits", _grid(1, 2, 3)),
-    ("lifecycle.max_age", _grid(1, 2, 3, 5, 8)),
+    ("lifecycle.max_age", _grid(1, 2, 3, 5, 8, 12)),
     ("lifecycle.max_coast_output", _grid(0, 1, 2, 3, 5)),
     ("lifecycle.score_decay", _grid(0.5, 0.7, 0.8, 0.9)),
     *[(f"{c}.{name}", cand) for c in ("vehicle", "pedestrian", "cyclist")

@@ -61,6 +61,16 @@ def test_eval_writes_design_json_and_tables(folders, capsys, tmp_path):
     assert json.loads(path.read_text())["classes"]["pedestrian"]["num_objects_gt"] == 7
 
 
+def test_ranges_option_prints_each_bin(folders, capsys):
+    data, tracks = folders
+    code, out, _ = _eval(capsys, data, tracks, "--ranges")
+    assert code is None
+    assert "Range 0-30 m" in out and "Range 30-50 m" in out and "Range 50+ m" in out
+    near = out.split("Range 0-30 m")[1].split("Range 30-50 m")[0]
+    assert "vehicle" in near and "100.0" in near
+    assert "no ground truth" in out.split("Range 30-50 m")[1]
+
+
 def test_eval_is_deterministic_and_workers_agree(folders, capsys, tmp_path):
     data, tracks = folders
     a, b = tmp_path / "a.json", tmp_path / "b.json"

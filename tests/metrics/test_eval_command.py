@@ -102,6 +102,7 @@ BAD = [
     ("tracks file not in the schema", "schema", "column 'segment'"),
     ("duplicate gt ids", "dup_gt", "column 'object_id'"),
     ("track timestamp not a frame", "ts", "column 'timestamp_micros', row 0"),
+    ("a folder without tracks files (e.g. the dataset folder)", "no_files", "no <segment>.parquet"),
 ]
 
 
@@ -133,6 +134,9 @@ def test_bad_input_is_one_line_error(folders, capsys, kind, message):
         ids[1] = ids[0]  # same frame: both rows of the first timestamp
         write_table(data.path(TableKind.LABELS, "seg0"), TableKind.LABELS, "seg0",
                     dataclasses.replace(lab, object_ids=ids))
+    elif kind == "no_files":
+        for f in tracks.glob("*.parquet"):
+            f.unlink()
     elif kind == "ts":
         write_table(target, TableKind.TRACKS, "seg0", dataclasses.replace(
             trk, timestamps_micros=trk.timestamps_micros + 1))

@@ -160,6 +160,31 @@ def _segment_result(labels: BoxTable | None, tracks: BoxTable | None, frames_mic
     return dataclasses.replace(result, num_segments=1)
 
 
+CACHE_BYTES = 512 * 2**20
+"""Prepared segments are kept between the two passes of :func:`evaluate_folder` up to this size."""
+
+
+class _SequenceCache:
+    """Prepared segments kept between the two passes of an evaluation (bounded)."""
+
+    def __init__(self, max_bytes: int | None = None) -> None:
+        self.max_bytes = CACHE_BYTES if max_bytes is None else max_bytes
+        self.nbytes = 0
+        self.items: dict[str, dict[Any, ClassSequence]] = {}
+
+    def put(self, name: str, seqs: dict[Any, ClassSequence]) -> None:
+        size = _sequences_nbytes(seqs)
+        if self.nbytes + size <= self.max_bytes:
+            self.nbytes += size
+            self.items[name] = seqs
+
+    def pop(self, name: str) -> dict[Any, ClassSequence] | None:
+        seqs = self.items.pop(name, None)
+        if seqs is not None:
+            self.nbytes -= _sequences_nbytes(seqs)
+        return seqs
+
+
 def _frames_of(labels: BoxTable, tracks: BoxTable) -> np.ndarray:
     return np.union1d(labels.timestamps_micros, tracks.timestamps_micros).astype(np.int64)
 
@@ -200,29 +225,37 @@ def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, 
                          path=f"tracks[{extra[0]!r}]", column="segment", row=0)
     names = sorted(labels)
     _warn_missing([n for n in names if n not in tracks], "the tracks mapping")
-    from sttrack.data.schema import TableKind as _Kind
+    empty = BoxTable.empty(TableKind.TRACKS)
+    cache = _SequenceCache()
 
-    empty = BoxTable.empty(_Kind.TRACKS)
-    pairs = [(labels[n], tracks.get(n, empty)) for n in names]
-    result = EvalResult.zeros(level, config)
-    if identity_cutoffs is None:
-        for lab, trk in pairs:
-            result = result.merge(_segment_result(lab, trk, _frames_of(lab, trk), level, config,
-                                                  None))
-        if not identity:
-            return result
-        identity_cutoffs = result.best_cutoffs()
-        clear = result.clear
+    def prepared(name: str) -> dict[Any, ClassSequence]:
+        seqs = cache.pop(name)
+        if seqs is None:
+            lab, trk = labels[name], tracks.get(name, empty)
+            seqs = build_sequences(lab, trk, _frames_of(lab, trk), level=level, config=config)
+        return seqs
+
+    none = np.zeros(0, np.int64)
+    if identity_cutoffs is not None:
         result = EvalResult.zeros(level, config, identity_cutoffs)
-        for lab, trk in pairs:
-            result = result.merge(_segment_result(lab, trk, _frames_of(lab, trk), level, config,
-                                                  identity_cutoffs, clear=False))
-        return dataclasses.replace(result, clear=clear)
-    result = EvalResult.zeros(level, config, identity_cutoffs)
-    for lab, trk in pairs:
-        result = result.merge(_segment_result(lab, trk, _frames_of(lab, trk), level, config,
-                                              identity_cutoffs))
-    return result
+        for n in names:
+            result = result.merge(_segment_result(None, None, none, level, config,
+                                                  identity_cutoffs, seqs=prepared(n)))
+        return result
+    first = EvalResult.zeros(level, config)
+    for n in names:
+        seqs = prepared(n)
+        first = first.merge(_segment_result(None, None, none, level, config, None, seqs=seqs))
+        if identity:
+            cache.put(n, seqs)
+    if not identity:
+        return first
+    cutoffs = first.best_cutoffs()
+    second = EvalResult.zeros(level, config, cutoffs)
+    for n in names:
+        second = second.merge(_segment_result(None, None, none, level, config, cutoffs,
+                                              clear=False, seqs=prepared(n)))
+    return dataclasses.replace(second, clear=first.clear)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -235,31 +268,6 @@ def _check_track_frames(tracks: BoxTable, frames: np.ndarray, path: Path) -> Non
         r = int(np.flatnonzero(bad)[0])
         raise InputError(f"timestamp {tracks.timestamps_micros[r]} is not a frame of the "
                          "segment's poses table", path=path, column="timestamp_micros", row=r)
-
-
-CACHE_BYTES = 512 * 2**20
-"""Prepared segments are kept between the two passes of :func:`evaluate_folder` up to this size."""
-
-
-class _SequenceCache:
-    """Prepared segments kept between the two passes of an evaluation (bounded)."""
-
-    def __init__(self, max_bytes: int | None = None) -> None:
-        self.max_bytes = CACHE_BYTES if max_bytes is None else max_bytes
-        self.nbytes = 0
-        self.items: dict[str, dict[Any, ClassSequence]] = {}
-
-    def put(self, name: str, seqs: dict[Any, ClassSequence]) -> None:
-        size = _sequences_nbytes(seqs)
-        if self.nbytes + size <= self.max_bytes:
-            self.nbytes += size
-            self.items[name] = seqs
-
-    def pop(self, name: str) -> dict[Any, ClassSequence] | None:
-        seqs = self.items.pop(name, None)
-        if seqs is not None:
-            self.nbytes -= _sequences_nbytes(seqs)
-        return seqs
 
 
 def _load_sequences(name: str, data_dir: str, tracks_dir: str, level: int, config: EvalConfig
@@ -337,6 +345,9 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
         raise InputError("tracks folder not found", path=tracks_root)
     track_names = sorted(p.stem for p in tracks_root.glob("*.parquet")
                          if not p.name.startswith("."))
+    if not track_names:
+        raise InputError("tracks folder holds no <segment>.parquet file (is it a tracks folder?)",
+                         path=tracks_root)
     extra = sorted(set(track_names) - set(labelled))
     if extra:
         raise InputError(f"tracks for segment {extra[0]!r}, which has no labels in {labels_dir}",

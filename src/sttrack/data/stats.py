@@ -126,6 +126,7 @@ def _segment_stats(seg: Segment, acc: dict[ObjectType, _Acc], totals: dict[str, 
     totals["frames"] += frames
     totals["segments"] += 1
     totals["detections"] += len(det)
+    assert lab.num_lidar_points is not None and det.scores is not None
     keep = lab.num_lidar_points > 0
     _world_motion_consistency(seg, acc)
     gt = lab.take(keep)

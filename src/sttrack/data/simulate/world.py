@@ -274,15 +274,15 @@ def moving_vehicles(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
     for a in range(4):
         road = a % 2
         box = (float(roads.stop_along(np.array([a]))[0]) - 4.0, float(roads.curb_m[1 - road]) + 4.0)
-        for lane in range(int(roads.lanes[road])):
+        for lane_index in range(int(roads.lanes[road])):
             u = _fill_positions(rng, regions[a, 0], regions[a, 1], spacing, box)
             appr_l.append(np.full(len(u), a))
-            lane_l.append(np.full(len(u), lane))
+            lane_l.append(np.full(len(u), lane_index))
             u_l.append(u)
     approach = np.concatenate(appr_l).astype(np.int64)
-    lane = np.concatenate(lane_l).astype(np.int64)
+    lanes = np.concatenate(lane_l).astype(np.int64)
     u0 = np.concatenate(u_l)
-    return _vehicle_paths(rng, config, roads, approach, lane, u0, kind=KIND_CAR)
+    return _vehicle_paths(rng, config, roads, approach, lanes, u0, kind=KIND_CAR)
 
 
 def _vehicle_paths(rng: np.random.Generator, config: SimConfig, roads: RoadMap,

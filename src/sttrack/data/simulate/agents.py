@@ -193,7 +193,7 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                 dy = -si * dxw + ci * dyw
                 cos_dh = math.cos(ph[j] - ph[i])
                 if kind[j] == KIND_CYCLIST and kind[i] != KIND_CYCLIST:
-                    lat = 0.9
+                    lat = 0.5 * (width[i] + width[j]) + 0.05  # pass cyclists closely
                 else:
                     lat = 0.5 * (width[i] + width[j]) + 0.35
                 if abs(dy) > lat or cos_dh < 0.3:
@@ -247,6 +247,20 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                         if g < gap:
                             gap = max(g, 0.05)
                             v_lead = 0.0
+                        break
+            if dd[i] != 0.0 and d0[i] == 0.0 and s[i] < s_c[i] <= s[i] + v[i] * dt + 1.0:
+                # about to change lanes: wait (move the start) while the target lane is taken
+                for j in range(n):
+                    if j == i:
+                        continue
+                    dxw = px[j] - px[i]
+                    dyw = py[j] - py[i]
+                    dx = ci * dxw + si * dyw
+                    dy = -si * dxw + ci * dyw
+                    if (-(6.0 + 1.5 * v[j]) < dx < 10.0 + v[i]
+                            and abs(dy - dd[i]) < 0.5 * (width[i] + width[j]) + 0.3
+                            and math.cos(ph[j] - ph[i]) > 0.5):
+                        s_c[i] = s[i] + v[i] * dt + 1.0
                         break
             vd = v_des[i]
             if s[i] >= len0[i] and s[i] < len0[i] + len1[i]:
@@ -314,8 +328,11 @@ def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarra
     steps = len(signal)
     if len(paths) == 0:
         return np.zeros((steps, 0, 7))
+    # lane changes may start later than planned (gap acceptance moves s_c forward; poses before
+    # the start do not depend on s_c, so the recorded states stay exact)
+    s_c = paths.s_c.copy()
     s, v, a = _simulate_vehicles(
-        paths.p0, paths.h0, paths.len0, paths.kappa, paths.len1, paths.d0, paths.dd, paths.s_c,
+        paths.p0, paths.h0, paths.len0, paths.kappa, paths.len1, paths.d0, paths.dd, s_c,
         paths.len_c, paths.s_init, paths.v_init, paths.v_des, paths.v_turn, paths.a_max,
         paths.b_comf, paths.headway_s, paths.gap_min_m, paths.s_stop, paths.road,
         paths.approach, paths.go_step, paths.length, paths.width, paths.kind,
@@ -323,7 +340,7 @@ def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarra
         np.ones(ped_xy.shape[:2], np.bool_) if ped_on_road is None else
         np.ascontiguousarray(ped_on_road, np.bool_), dt_s, steps)
     return _path_states(paths.p0, paths.h0, paths.len0, paths.kappa, paths.len1, paths.d0,
-                        paths.dd, paths.s_c, paths.len_c, s, v, a)
+                        paths.dd, s_c, paths.len_c, s, v, a)
 
 
 @numba.njit(cache=True)

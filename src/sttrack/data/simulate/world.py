@@ -282,7 +282,18 @@ def moving_vehicles(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
     approach = np.concatenate(appr_l).astype(np.int64)
     lanes = np.concatenate(lane_l).astype(np.int64)
     u0 = np.concatenate(u_l)
-    return _vehicle_paths(rng, config, roads, approach, lanes, u0, kind=KIND_CAR)
+    paths = _vehicle_paths(rng, config, roads, approach, lanes, u0, kind=KIND_CAR)
+    # drop vehicles that would overlap their predecessor in the lane (long vehicles)
+    order = np.lexsort((u0, lanes, approach))
+    keep = np.ones(len(u0), bool)
+    prev = -1
+    for k in order:
+        if prev >= 0 and approach[prev] == approach[k] and lanes[prev] == lanes[k] and (
+                u0[k] - u0[prev] < 0.5 * (paths.length[k] + paths.length[prev]) + 2.0):
+            keep[k] = False
+            continue
+        prev = k
+    return VehiclePaths(**{k: v[keep] for k, v in vars(paths).items()})
 
 
 def _vehicle_paths(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
@@ -397,7 +408,7 @@ def cyclists(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
     u_stop = roads.stop_along(approach)
     u0 = np.where(np.abs(u0 - u_stop) < 25, u_stop - 25.0 - rng.uniform(0, 30, n), u0)
     lane = roads.lanes[approach % 2] - 1
-    lateral = -np.full(n, 0.5 * roads.lane_width_m - 0.6)
+    lateral = -np.full(n, 0.5 * roads.lane_width_m - 0.3)  # right edge of the lane
     return _vehicle_paths(rng, config, roads, approach, lane, u0, kind=KIND_CYCLIST,
                           maneuver=np.zeros(n, np.int64), lateral=lateral)
 
@@ -475,7 +486,13 @@ def pullouts(rng: np.random.Generator, config: SimConfig, roads: RoadMap, parked
     forward_east = (np.abs(y + lat) < 0.6) & (np.cos(parked.heading) > 0.9)
     forward_west = (np.abs(y - lat) < 0.6) & (np.cos(parked.heading) < -0.9)
     ok = (forward_east | forward_west) & (x > x_window[0]) & (x < x_window[1]) & (parked.length < 7)
-    cand = np.flatnonzero(ok)
+    # room to steer out: no parked vehicle within 7 m ahead in the same parking lane
+    direction = np.where(forward_east, 1.0, -1.0)
+    ahead = direction[:, None] * (x[None, :] - x[:, None])
+    bumper = ahead - 0.5 * (parked.length[:, None] + parked.length[None, :])
+    same_lane = np.abs(y[None, :] - y[:, None]) < 1.2
+    blocked = (same_lane & (ahead > 0) & (bumper < 7.0)).any(axis=1)
+    cand = np.flatnonzero(ok & ~blocked)
     k = min(len(cand), int(rng.integers(config.pullouts[0], config.pullouts[1] + 1)))
     if k == 0:
         return _empty_paths(), np.zeros(0, np.int64)
@@ -489,7 +506,7 @@ def pullouts(rng: np.random.Generator, config: SimConfig, roads: RoadMap, parked
     paths.d0[:] = -lat - y_lane  # lateral offset of the parking spot from the lane centre
     paths.dd[:] = -paths.d0
     paths.s_c[:] = 0.5
-    paths.len_c[:] = rng.uniform(12.0, 18.0, k)
+    paths.len_c[:] = rng.uniform(8.0, 11.0, k)
     paths.v_init[:] = 0.0
     paths.length[:], paths.width[:], paths.height[:] = (parked.length[idx], parked.width[idx],
                                                         parked.height[idx])

@@ -11,6 +11,7 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
+import pyarrow as pa
 
 from sttrack.data.io import BoxTable
 from sttrack.geometry.iou import bev_corners
@@ -173,16 +174,32 @@ def gt_levels(table: BoxTable) -> np.ndarray:
     return np.where(table.difficulty > 0, table.difficulty, implied).astype(np.int64)
 
 
-def first_per_frame(timestamps_micros: np.ndarray, object_ids: np.ndarray) -> np.ndarray:
-    """(R,) bool: the first row of each (timestamp, id); later duplicates are dropped."""
+def id_codes(object_ids: np.ndarray) -> np.ndarray:
+    """(R,) int64 codes of string ids: equal ids get equal codes (order of first appearance)."""
+    if len(object_ids) == 0:
+        return np.zeros(0, np.int64)
+    encoded = pa.array(object_ids, type=pa.string()).dictionary_encode()
+    return np.asarray(encoded.indices.to_numpy(zero_copy_only=False), np.int64)
+
+
+def first_per_frame(timestamps_micros: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """(R,) bool: the first row of each (timestamp, id code); later duplicates are dropped."""
     if len(timestamps_micros) == 0:
         return np.zeros(0, bool)
-    _, ids = np.unique(object_ids.astype(str), return_inverse=True)
-    pairs = np.stack([timestamps_micros.astype(np.int64), ids.astype(np.int64).reshape(-1)], axis=1)
-    _, first = np.unique(pairs, axis=0, return_index=True)
+    ts = timestamps_micros.astype(np.int64)
+    frame_index = np.concatenate([[0], np.cumsum(ts[1:] != ts[:-1])]) if np.all(
+        ts[1:] >= ts[:-1]) else np.unique(ts, return_inverse=True)[1].reshape(-1)
+    key = frame_index.astype(np.int64) * (int(codes.max()) + 1) + codes
+    _, first = np.unique(key, return_index=True)  # stable sort: the first occurrence
     keep = np.zeros(len(timestamps_micros), bool)
     keep[first] = True
     return keep
+
+
+def _compact(codes: np.ndarray) -> tuple[np.ndarray, int]:
+    """Renumbers codes to 0..n-1."""
+    uniq, inverse = np.unique(codes, return_inverse=True)
+    return inverse.astype(np.int64).reshape(-1), len(uniq)
 
 
 def _nan_to_zero(a: np.ndarray) -> np.ndarray:
@@ -211,24 +228,28 @@ def build_sequences(labels: BoxTable, tracks: BoxTable, frames_micros: np.ndarra
     assert labels.num_lidar_points is not None and labels.object_ids is not None
     assert tracks.object_ids is not None and tracks.scores is not None
     gt_keep = labels.num_lidar_points > 0
-    pr_keep = first_per_frame(tracks.timestamps_micros, tracks.object_ids)
+    gt_codes = id_codes(labels.object_ids)
+    pr_codes = id_codes(tracks.object_ids)
+    pr_keep = first_per_frame(tracks.timestamps_micros, pr_codes)
     out = {}
     for object_type in TRACKED_TYPES:
-        gt = labels.take(gt_keep & (labels.types == object_type))
-        pr = tracks.take(pr_keep & (tracks.types == object_type))
-        out[object_type] = _build(gt, pr, frames_micros, level, config, object_type)
+        g = gt_keep & (labels.types == object_type)
+        p = pr_keep & (tracks.types == object_type)
+        out[object_type] = _build(labels.take(g), gt_codes[g], tracks.take(p), pr_codes[p],
+                                  frames_micros, level, config, object_type)
     return out
 
 
-def _build(gt: BoxTable, pr: BoxTable, frames: np.ndarray, level: int, config: EvalConfig,
+def _build(gt: BoxTable, gt_ids: np.ndarray, pr: BoxTable, pr_ids: np.ndarray,
+           frames: np.ndarray, level: int, config: EvalConfig,
            object_type: ObjectType) -> ClassSequence:
     assert gt.object_ids is not None and pr.object_ids is not None and pr.scores is not None
     gt_off = gt.frame_bounds(frames) if len(frames) else np.zeros(1, np.int64)
     pr_off = pr.frame_bounds(frames) if len(frames) else np.zeros(1, np.int64)
     gt_off = np.asarray(gt_off, np.int64)
     pr_off = np.asarray(pr_off, np.int64)
-    gt_names, gt_code = np.unique(gt.object_ids.astype(str), return_inverse=True)
-    pr_names, pr_code = np.unique(pr.object_ids.astype(str), return_inverse=True)
+    gt_code, n_gt_codes = _compact(gt_ids)
+    pr_code, n_pr_codes = _compact(pr_ids)
     edge_off, eg, ep, iou = frame_edges(gt_off, gt.boxes, bev_corners(gt.boxes), pr_off,
                                         pr.boxes, bev_corners(pr.boxes))
     gt_v = _nan_to_zero(gt.speed)
@@ -249,15 +270,15 @@ def _build(gt: BoxTable, pr: BoxTable, frames: np.ndarray, level: int, config: E
     speed_bin = np.where(gt_speed < config.static_speed_mps[key], 0,
                          np.where(gt_speed < config.fast_speed_mps[key], 1, 2)).astype(np.int64)
     return ClassSequence(
-        gt_off=gt_off, gt_code=gt_code.astype(np.int64).reshape(-1),
+        gt_off=gt_off, gt_code=gt_code,
         gt_counts=gt_levels(gt) <= level if len(gt) else np.zeros(0, bool),
         gt_speed_bin=speed_bin,
         gt_range_bin=_bins(np.hypot(gt.boxes[:, 0], gt.boxes[:, 1]), config.range_bins_m),
-        n_gt_codes=len(gt_names),
-        pr_off=pr_off, pr_code=pr_code.astype(np.int64).reshape(-1),
+        n_gt_codes=n_gt_codes,
+        pr_off=pr_off, pr_code=pr_code,
         pr_score=pr.scores.astype(np.float64),
         pr_range_bin=_bins(np.hypot(pr.boxes[:, 0], pr.boxes[:, 1]), config.range_bins_m),
-        n_pr_codes=len(pr_names),
+        n_pr_codes=n_pr_codes,
         edge_off=edge_off, edge_gt=eg, edge_pr=ep, edge_iou=iou, edge_ok=ok,
         edge_state_ok=state_ok, edge_err=np.round(err * FIXED_POINT).astype(np.int64),
         edge_large=err > alpha,

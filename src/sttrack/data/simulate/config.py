@@ -78,6 +78,7 @@ class DetectorProfile(FrozenConfig):
     split_min_length_m: float
     split_start_prob: float
     split_mean_frames: float
+    duplicate_prob: F3
     cyclist_as_pedestrian_prob: float
     feature_dim: int
     feature_sigma: float
@@ -93,7 +94,8 @@ class DetectorProfile(FrozenConfig):
     static_speed_mps: float
 
     def __post_init__(self) -> None:
-        probs = ("detect_p_max", "flip_start_prob", "clutter_type_probs", "ghost_type_probs")
+        probs = ("detect_p_max", "flip_start_prob", "clutter_type_probs", "ghost_type_probs",
+                 "duplicate_prob")
         for name in probs:
             values = getattr(self, name)
             if any(not 0.0 <= v <= 1.0 for v in values):

@@ -16,7 +16,8 @@ Works on the dense ``(T, A)`` grid of frames x objects of one segment. With ``g(
   scores rank boxes by quality;
 - false positives: white clutter (Poisson per frame) and persistent ghosts (fixed world position,
   lifetime of a few to tens of frames, own appearance);
-- split detections of long vehicles (front and back halves, Markov episodes);
+- split detections of long vehicles (front and back halves, Markov episodes), and duplicate
+  boxes (a displaced, lower-scored second box of an object, as when NMS fails);
 - appearance: a per-object latent unit vector (a class prototype + individual part) observed with
   noise that grows with occlusion and range; false positives get unrelated vectors;
 - motion: the detector's velocity / acceleration estimates, ground truth plus AR(1) errors that
@@ -35,7 +36,7 @@ from sttrack.data.simulate.config import CLASS_TYPES, DetectorProfile
 from sttrack.data.simulate.world import vehicle_sizes
 from sttrack.geometry.transforms import inverse_pose, wrap_angle
 
-SOURCE_TRUE, SOURCE_SPLIT, SOURCE_CLUTTER, SOURCE_GHOST = 0, 1, 2, 3
+SOURCE_TRUE, SOURCE_SPLIT, SOURCE_CLUTTER, SOURCE_GHOST, SOURCE_DUPLICATE = 0, 1, 2, 3, 4
 """Values of the ``sim_source`` diagnostic column."""
 
 _PROTOTYPE_SEED = 20240607  # class prototypes of the embedding space are shared by all segments
@@ -300,6 +301,28 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     out_feat = [feats[keep]]
     out_ids = [grid.object_ids[a_idx[keep]]]
     out_src = [np.full(int(keep.sum()), SOURCE_TRUE, np.int8)]
+
+    dup = keep & (rng.uniform(size=m) < per_class(p.duplicate_prob))
+    k = int(dup.sum())
+    if k:
+        base = boxes[dup].copy()
+        lon, lat = rng.normal(0.0, 0.25, k) * base[:, 3], rng.normal(0.0, 0.3, k) * base[:, 4]
+        sx, sy = _rotate(base[:, 6], lon, lat)
+        base[:, 0] += sx
+        base[:, 1] += sy
+        base[:, 3:6] *= np.exp(rng.normal(0.0, 0.08, (k, 3)))
+        base[:, 2] = 0.5 * base[:, 5]
+        base[:, 6] += rng.normal(0.0, 0.1, k)
+        out_boxes.append(base)
+        out_frame.append(t_idx[dup])
+        out_cls.append(det_cls[dup])
+        out_logit.append(score_logit[dup] - 1.5 + 0.5 * rng.standard_normal(k))
+        out_speed.append(det_speed[dup] + rng.normal(0.0, 0.2, (k, 2)))
+        out_accel.append(det_accel[dup])
+        noise = rng.standard_normal((k, dim)) / np.sqrt(max(dim, 1))
+        out_feat.append(latent_app[a_idx[dup]] + (sig_f[dup] + 0.3)[:, None] * noise)
+        out_ids.append(grid.object_ids[a_idx[dup]])
+        out_src.append(np.full(k, SOURCE_DUPLICATE, np.int8))
 
     k = int(split.sum())
     if k:

@@ -26,7 +26,7 @@ from sttrack.data.io import BoxTable, DatasetFolder, Segment
 from sttrack.data.schema import TableKind
 from sttrack.data.simulate import agents, sensor, world
 from sttrack.data.simulate.config import PROFILE_NAMES, DetectorProfile, SimConfig
-from sttrack.data.simulate.detector import ObjectGrid, detect
+from sttrack.data.simulate.detector import SOURCE_CLUTTER, SOURCE_GHOST, ObjectGrid, detect
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import make_pose, wrap_angle
 
@@ -182,7 +182,7 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
         feature_dim=cfg.detector.feature_dim,
         extra={
             "sim_object_id": det.object_ids.astype(str).astype(object),
-            "sim_false_positive": det.source >= 2,
+            "sim_false_positive": np.isin(det.source, [SOURCE_CLUTTER, SOURCE_GHOST]),
             "sim_source": det.source,
         },
     )

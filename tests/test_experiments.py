@@ -338,3 +338,22 @@ def test_tiny_run_refuses_to_overwrite_without_replace(tiny_run, capsys):
     assert exc.value.code == 2
     assert "not empty" in capsys.readouterr().err
     assert (tiny_run / "table3.md").exists()
+
+
+@pytest.mark.slow
+def test_same_settings_give_the_same_tables_and_results(tiny_run, tmp_path):
+    """A second identical run (other output folder) reproduces every table and eval JSON."""
+    info = json.loads((tiny_run / "results.json").read_text())
+    argv = info["argv"] or []
+    assert not argv  # run through main(), not the console script
+    (tmp_path / "train.toml").write_text(TINY_TRAIN_TOML)
+    again = tmp_path / "again"
+    assert main(["experiment", "all", "--out", str(again), "--val-scenes", "2", "--val-frames",
+                 "30", "--train-scenes", "2", "--train-frames", "30", "--train-steps", "20",
+                 "--train-batch", "32", "--train-config", str(tmp_path / "train.toml"),
+                 "--checkpoint", "ablation", "--workers", "1", "--seed", "11"]) is None
+    for name in ("table1.md", "table2.md", "table3.md"):
+        assert (again / name).read_text() == (tiny_run / name).read_text(), name
+    for path in sorted((tiny_run / "eval").glob("*.json")):
+        if not path.name.endswith(".stats.json"):
+            assert (again / "eval" / path.name).read_bytes() == path.read_bytes(), path.name

@@ -22,6 +22,10 @@ profiles, and likewise the training splits (``train_seed`` >= 1000). Simulated t
 its per-segment sample cache are shared by all trainings of a profile (the cache is keyed by the
 sample settings, so the T ablations add their own entries).
 
+Determinism: the same config gives the same bytes in every table and eval JSON. ``workers`` is
+part of that config: it is also the trainings' torch thread count, and torch's CPU reductions
+(hence the weights' last bits, and possibly a rounded table cell) depend on it.
+
 Output folder (built under a temporary name and renamed at the end, see
 :func:`sttrack.pipeline.staged_output`)::
 

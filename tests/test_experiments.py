@@ -241,6 +241,17 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys, argv, message):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["experiment", "table3", "--out", str(out), "--train-steps", "7", "--dry-run"]) \
+        is None
+    script = capsys.readouterr().out
+    assert script.count("sttrack train ") == 6 and script.count("sttrack track ") == 8
+    assert script.count("sttrack simulate ") == 4 and "--no-joint" in script
+    assert f"--config {out}/train-ablation.toml --track-length 20 " in script
+    assert not out.exists()
+
+
 def test_cli_rejects_evaluation_seed_outside_range(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "sttrack.cli", "experiment", "table1", "--out",
                            str(tmp_path / "o"), "--seed", "1500"], capture_output=True, text=True)
@@ -284,6 +295,7 @@ def test_tiny_run_writes_every_table(tiny_run):
     row = table3[6].split("|")  # header, rule, block 1 title + 2 rows, block 2 title, T=3
     assert row[3].strip() == "3" and f"{100 * t3['mota']:.1f} (58.1)" in row[5]
     assert not list(out.parent.glob(".out.*"))  # no staging folder left behind
+    assert not (out / "cache").exists()  # sample caches deleted without --keep-cache
 
 
 def test_tiny_run_each_ablation_ran_with_its_own_setting(tiny_run):

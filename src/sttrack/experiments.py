@@ -46,6 +46,7 @@ import dataclasses
 import json
 import math
 import shlex
+import shutil
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -121,6 +122,7 @@ class ExperimentConfig(FrozenConfig):
         kf_config: tracker TOML for ``kf`` and ``state-head`` ("": the shipped, tuned one).
         level: difficulty level of the evaluation (paper: 2).
         workers: processes for simulation, tracking and evaluation; torch threads of training.
+        keep_cache: keep the training sample caches (``OUT/cache``, large) after training.
     """
 
     val_scenes: int = 50
@@ -137,6 +139,7 @@ class ExperimentConfig(FrozenConfig):
     kf_config: str = ""
     level: int = 2
     workers: int = 2
+    keep_cache: bool = False
 
     def __post_init__(self) -> None:
         lo, hi = VAL_SEED_RANGE
@@ -631,7 +634,8 @@ def _stt_checkpoint(config: ExperimentConfig, checkpoints: Path) -> Path | None:
     return None
 
 
-def _commands(p: Plan, config: ExperimentConfig, out: Path, argv: Sequence[str] | None) -> str:
+def commands_script(p: Plan, config: ExperimentConfig, out: Path,
+                    argv: Sequence[str] | None = None) -> str:
     """The equivalent ``sttrack`` commands, stage by stage, for a reader to re-run any piece."""
     q = shlex.quote
     lines = ["#!/bin/sh", "# Written by sttrack experiment: the same work, one stage at a time.",
@@ -742,6 +746,9 @@ def run_experiment(tables: Sequence[str], out: str | Path, config: ExperimentCon
             summaries[t.key] = summary
             seconds[f"train {t.key}"] = summary["wall_seconds"]
 
+        if not config.keep_cache:
+            shutil.rmtree(tmp / "cache", ignore_errors=True)
+
         kf_cfg = Path(config.kf_config) if config.kf_config else None
         results: dict[str, dict[str, Any]] = {}
         runs_info: dict[str, dict[str, Any]] = {}
@@ -779,7 +786,7 @@ def run_experiment(tables: Sequence[str], out: str | Path, config: ExperimentCon
             (tmp / f"{name}.txt").write_text(text[name])
         checks = trend_checks(results)
         seconds["total"] = time.perf_counter() - started
-        (tmp / "commands.sh").write_text(_commands(p, config, out, argv))
+        (tmp / "commands.sh").write_text(commands_script(p, config, out, argv))
         write_json_atomic(tmp / "results.json", {
             "tables": list(p.tables), "config": config.to_dict(),
             "argv": list(argv) if argv else None,

@@ -59,9 +59,13 @@ def _d(name: str) -> str:
 @click.option("--workers", type=click.IntRange(1, 256), default=None,
               help="Processes for simulation, tracking and evaluation; training threads"
                    + _d("workers"))
+@click.option("--keep-cache", is_flag=True, default=None,
+              help="Keep the training sample caches in --out (large; deleted by default).")
 @click.option("--replace", is_flag=True, help="Replace an earlier experiment run in --out.")
+@click.option("--dry-run", is_flag=True,
+              help="Print the equivalent stage-by-stage commands and exit without running.")
 def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, replace: bool,
-               **flags: Any) -> None:
+               dry_run: bool, **flags: Any) -> None:
     """Reproduce the paper's Tables I, II and III on the simulated benchmark.
 
     TABLES: table1 (association), table2 (MOTP_S), table3 (ablations: joint optimisation,
@@ -73,7 +77,7 @@ def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, rep
     commands (commands.sh) to --out.
     """
     from sttrack.errors import InputError
-    from sttrack.experiments import expand_tables, run_experiment
+    from sttrack.experiments import commands_script, expand_tables, plan, run_experiment
 
     expand_tables(tables)  # unknown names fail before anything else
     config = ExperimentConfig.from_toml(config_path) if config_path else _DEFAULTS
@@ -87,6 +91,9 @@ def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, rep
         config = config.replace(**changes)
     except ValueError as exc:
         raise InputError(f"invalid setting: {exc}") from None
+    if dry_run:
+        click.echo(commands_script(plan(tables, config), config, out), nl=False)
+        return
     result = run_experiment(tables, out, config, replace_previous_run=replace,
                             argv=["sttrack", "experiment", *sys.argv[2:]]
                             if len(sys.argv) > 1 and sys.argv[1] == "experiment" else None)

@@ -252,6 +252,15 @@ def test_cli_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_cli_flags_override_the_config_file(tmp_path, capsys):
+    (tmp_path / "exp.toml").write_text("val_scenes = 9\ntrain_scenes = 4\nval_seed = 5\n")
+    assert main(["experiment", "all", "--out", str(tmp_path / "o"), "--config",
+                 str(tmp_path / "exp.toml"), "--val-scenes", "3", "--dry-run"]) is None
+    script = capsys.readouterr().out
+    assert "val-strong --scenes 3 --frames 200 --seed 5 --detector strong" in script
+    assert "train-weak --scenes 4 --frames 200 --seed 1000 --detector weak" in script
+
+
 def test_cli_rejects_evaluation_seed_outside_range(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "sttrack.cli", "experiment", "table1", "--out",
                            str(tmp_path / "o"), "--seed", "1500"], capture_output=True, text=True)

@@ -135,3 +135,17 @@ def test_prefilter_matches_exhaustive():
     for i in range(0, n, 7):
         for j in range(n):
             assert got[i, j] == pytest.approx(pa[i].intersection(pb[j]).area, abs=1e-9)
+
+
+def test_compiled_pair_iou_equals_the_vectorised_one():
+    from sttrack.geometry.iou import iou_3d_pair
+
+    rng = np.random.default_rng(5)
+    a = np.column_stack([rng.uniform(-3, 3, (40, 2)), rng.normal(0, 0.5, 40),
+                         rng.uniform(0.3, 5, (40, 3)), rng.uniform(-4, 4, 40)])
+    b = a[rng.permutation(40)] + rng.normal(0, 0.3, (40, 7)) * [1, 1, 1, 0, 0, 0, 1]
+    ca, cb = bev_corners(a), bev_corners(b)
+    want = iou_3d(a, b)
+    got = np.array([[iou_3d_pair(a[i], ca[i], b[j], cb[j]) for j in range(40)] for i in range(40)])
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert (want > 0).sum() > 40

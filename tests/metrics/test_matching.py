@@ -110,3 +110,26 @@ def test_max_weight_matching_agrees_with_scipy():
         r, c = linear_sum_assignment(w, maximize=True)
         assert sum(w[i, got[i]] for i in range(len(got)) if got[i] >= 0) == pytest.approx(
             w[r, c].sum())
+
+
+def test_frame_edges_hold_every_pair_with_positive_iou():
+    from sttrack.geometry.iou import bev_corners, iou_3d
+    from sttrack.metrics.matching import frame_edges
+
+    rng = np.random.default_rng(4)
+    n_g, n_p, frames = 30, 35, 3
+    gb = np.column_stack([rng.uniform(-15, 15, (n_g * frames, 2)), rng.normal(0, 0.2, n_g * frames),
+                          rng.uniform(0.5, 5, (n_g * frames, 3)), rng.uniform(-4, 4, n_g * frames)])
+    pb = np.column_stack([rng.uniform(-15, 15, (n_p * frames, 2)), rng.normal(0, 0.2, n_p * frames),
+                          rng.uniform(0.5, 5, (n_p * frames, 3)), rng.uniform(-4, 4, n_p * frames)])
+    g_off = np.arange(frames + 1, dtype=np.int64) * n_g
+    p_off = np.arange(frames + 1, dtype=np.int64) * n_p
+    e_off, eg, ep, iou = frame_edges(g_off, gb, bev_corners(gb), p_off, pb, bev_corners(pb))
+    for f in range(frames):
+        want = iou_3d(gb[g_off[f]:g_off[f + 1]], pb[p_off[f]:p_off[f + 1]])
+        got = np.zeros_like(want)
+        sl = slice(e_off[f], e_off[f + 1])
+        got[eg[sl] - g_off[f], ep[sl] - p_off[f]] = iou[sl]
+        np.testing.assert_allclose(got, want, atol=1e-12)
+        assert (want > 0).sum() == e_off[f + 1] - e_off[f] > 5
+        assert np.all(np.diff(eg[sl]) >= 0)

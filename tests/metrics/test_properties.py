@@ -60,9 +60,11 @@ def test_renaming_and_reordering_ids_changes_nothing(data, rnd):
     """New names (so new id codes) and a shuffled row order within each frame. Similarities
     get a tiny id-independent jitter so that no two assignments tie."""
     frames, scores = data
-    jittered = [(g, p, np.where(sim > 0, sim - 1e-6 * np.add.outer(np.asarray(g, float),
-                                                                   np.square(p, dtype=float)), 0))
-                for g, p, sim in frames]
+    def jitter(g, p):  # a hash of the two ids, so that no two assignments tie
+        x = np.sin(np.add.outer(12.9898 * np.asarray(g, float), 78.233 * np.asarray(p, float)))
+        return 1e-6 * np.mod(x * 43758.5453, 1.0)
+
+    jittered = [(g, p, np.where(sim > 0, sim - jitter(g, p), 0)) for g, p, sim in frames]
     gmap = {g: f"gt-{n}" for g, n in enumerate(rnd.sample(range(1000), 5))}
     pmap = {p: f"pr-{n}" for p, n in enumerate(rnd.sample(range(1000), 6))}
     shuffled, shuffled_scores = [], []

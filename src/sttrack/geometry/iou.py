@@ -30,7 +30,8 @@ import numpy as np
 
 from sttrack.types import FloatArray
 
-__all__ = ["bev_corners", "bev_giou", "bev_intersection", "bev_iou", "giou_3d", "iou_3d"]
+__all__ = ["bev_corners", "bev_giou", "bev_intersection", "bev_iou", "giou_3d", "hull_area_pair",
+           "intersection_area_pair", "iou_3d", "iou_3d_pair"]
 
 
 def bev_corners(boxes: FloatArray) -> FloatArray:
@@ -154,6 +155,28 @@ def hull_area_pair(ca: np.ndarray, cb: np.ndarray) -> float:
     if k < 3:
         return 0.0
     return max(_polygon_area(hx, hy, k), 0.0)
+
+
+@numba.njit(cache=True)
+def iou_3d_pair(box_a: np.ndarray, corners_a: np.ndarray, box_b: np.ndarray,
+                corners_b: np.ndarray) -> float:
+    """3D IoU of one pair, for compiled callers (same definition as :func:`iou_3d`).
+
+    Args:
+        box_a: (7,) box.
+        corners_a: (4, 2) its counter-clockwise BEV corners (:func:`bev_corners`).
+        box_b: (7,) box.
+        corners_b: (4, 2) its corners.
+    """
+    top = min(box_a[2] + 0.5 * box_a[5], box_b[2] + 0.5 * box_b[5])
+    bottom = max(box_a[2] - 0.5 * box_a[5], box_b[2] - 0.5 * box_b[5])
+    if top <= bottom:
+        return 0.0
+    inter = intersection_area_pair(corners_a, corners_b) * (top - bottom)
+    union = box_a[3] * box_a[4] * box_a[5] + box_b[3] * box_b[4] * box_b[5] - inter
+    if inter <= 0.0 or union <= 0.0:
+        return 0.0
+    return min(inter / union, 1.0)
 
 
 @numba.njit(cache=True)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from sttrack.geometry.iou import intersection_area_pair
+from sttrack.geometry.iou import iou_3d_pair
 
 FIXED_POINT = 1e9
 """Real-valued sums (1 − IoU, state errors) are accumulated as int64 multiples of 1 / FIXED_POINT."""
@@ -84,19 +84,12 @@ def frame_edges(gt_off: np.ndarray, gt_boxes: np.ndarray, gt_corners: np.ndarray
                 rr = gt_r[i] + pr_r[j]
                 if dx * dx + dy * dy > rr * rr:
                     continue
-                top = min(gt_boxes[i, 2] + 0.5 * gt_boxes[i, 5], pr_boxes[j, 2] + 0.5 * pr_boxes[j, 5])
-                bottom = max(gt_boxes[i, 2] - 0.5 * gt_boxes[i, 5],
-                             pr_boxes[j, 2] - 0.5 * pr_boxes[j, 5])
-                if top <= bottom:
-                    continue
-                inter = intersection_area_pair(gt_corners[i], pr_corners[j]) * (top - bottom)
-                union = (gt_boxes[i, 3] * gt_boxes[i, 4] * gt_boxes[i, 5]
-                         + pr_boxes[j, 3] * pr_boxes[j, 4] * pr_boxes[j, 5] - inter)
-                if inter <= 0.0 or union <= 0.0:
+                value = iou_3d_pair(gt_boxes[i], gt_corners[i], pr_boxes[j], pr_corners[j])
+                if value <= 0.0:
                     continue
                 cand_g[k] = i
                 cand_p[k] = j
-                iou[k] = min(inter / union, 1.0)
+                iou[k] = value
                 k += 1
         edge_off[f + 1] = k
     return edge_off, cand_g[:k].copy(), cand_p[:k].copy(), iou[:k].copy()

@@ -67,3 +67,16 @@ def test_cli_resume_from_corrupt_checkpoint(tmp_path, tiny_dataset, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.pt" in err
+
+
+def test_strip_training_state(tmp_path):
+    from sttrack.model.checkpoint import strip_training_state
+
+    model = _model()
+    src, dst = tmp_path / "full.pt", tmp_path / "ship.pt"
+    save_checkpoint(src, model, {"seed": 1}, {"step": 3, "blob": torch.zeros(10_000)})
+    strip_training_state(src, dst)
+    payload = read_checkpoint(dst)
+    assert "training" not in payload and payload["train_config"] == {"seed": 1}
+    assert dst.stat().st_size < src.stat().st_size
+    assert dst.stat().st_mode & 0o044  # readable by others, like any installed file

@@ -53,6 +53,9 @@ def save_checkpoint(path: str | Path, model: STTModel, train_config: dict[str, A
     os.close(fd)
     try:
         torch.save(payload, tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -110,3 +113,14 @@ def load_model(path: str | Path) -> tuple[STTModel, dict[str, Any]]:
                          path=path) from None
     model.eval()
     return model, payload
+
+
+def strip_training_state(src: str | Path, dst: str | Path) -> None:
+    """Writes a copy of a checkpoint without its optimizer state (to ship it: about 1/3 the size).
+
+    Args:
+        src: a training checkpoint.
+        dst: the file to write (atomically).
+    """
+    model, payload = load_model(src)
+    save_checkpoint(dst, model, payload["train_config"])

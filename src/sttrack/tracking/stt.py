@@ -13,14 +13,16 @@ Per frame t, batched over all M live tracks (no per-track Python loop):
    ``1 - probability`` keeps pairs above ``assoc_threshold``.
 4. **Life cycle** (:class:`sttrack.tracking.lifecycle.Lifecycle`): matched tracks append the
    detection to their history; unmatched tracks coast (and die after ``max_age`` misses);
-   unmatched detections above the birth score start tracks, with zero velocity and acceleration.
+   unmatched detections above the birth score start tracks (with zero velocity and acceleration
+   as in the paper if ``new_track_zero_motion``, else with TSD's state from that one detection).
 5. **New queries.** DE + TF over every track's history with the query time t (one batched call)
    give the queries cached for the next frame, and TSD on them gives the written state at t
    (the paper: TSD on the updated query is slightly better than TDI's state).
 
 Tracking runs in the world frame (:func:`sttrack.tracking.base.detections_in_world`), and
 :func:`sttrack.tracking.base.tracks_table` writes vehicle-frame boxes and motion. The written box
-takes x, y from the state and z, size, heading from the track's last detection.
+takes x, y from the state, and z, size and heading axis averaged over the track's last few
+detections (the heading turned toward the estimated velocity for moving tracks).
 """
 
 from __future__ import annotations
@@ -39,8 +41,9 @@ from sttrack.model.checkpoint import load_model
 from sttrack.model.features import WORLD_DIM, detection_features, states_to_world, world_records
 from sttrack.tracking.association import assign
 from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
+from sttrack.tracking.kalman import flip_towards
 from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
-from sttrack.types import FrozenConfig
+from sttrack.types import FrozenConfig, ObjectType
 
 DEFAULT_CHECKPOINT = "stt_default.pt"
 
@@ -60,8 +63,14 @@ class STTConfig(FrozenConfig):
         min_score: detections below this score are ignored.
         context_radius_m: context search radius around each track's prediction (0: the radius
             the checkpoint was trained with).
-        new_track_zero_motion: new tracks start with zero velocity and acceleration (paper).
+        new_track_zero_motion: new tracks start with zero velocity and acceleration (the paper's
+            choice); False (default, measured slightly better on our dev split): TSD's state
+            from the single detection, which sees the detector's own velocity estimate.
         use_appearance: feed appearance embeddings to the model (False: run as if absent).
+        box_smoothing_frames: the written box's size, z and heading axis are averaged over the
+            track's last this many detections (1: the last detection's).
+        align_speed_mps: above this speed (vehicle, pedestrian, cyclist) the written heading is
+            turned by 180 degrees where it points against the estimated velocity.
         threads: torch CPU threads (0: leave torch's setting).
     """
 
@@ -70,14 +79,16 @@ class STTConfig(FrozenConfig):
     assoc_threshold: float = 0.3
     min_score: float = 0.1
     context_radius_m: float = 0.0
-    new_track_zero_motion: bool = True
+    new_track_zero_motion: bool = False
     use_appearance: bool = True
+    box_smoothing_frames: int = 5
+    align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:
             raise ValueError("assoc_threshold must be in (0, 1)")
-        if self.context_radius_m < 0 or self.threads < 0:
+        if self.context_radius_m < 0 or self.threads < 0 or self.box_smoothing_frames < 1:
             raise ValueError("context_radius_m and threads must be >= 0")
 
 
@@ -136,7 +147,6 @@ class STTTracker:
         self.hist_app = np.zeros((0, t, f), np.float32)
         self.hist_time = np.zeros((0, t))
         self.hist_valid = np.zeros((0, t), bool)
-        self.box_w = np.zeros((0, 7))
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
         self.query = torch.zeros(0, self.model.config.d_model)  # type: ignore[attr-defined]
@@ -187,7 +197,7 @@ class STTTracker:
         return a.tracks, a.detections
 
     def _keep(self, mask: np.ndarray) -> None:
-        for name in ("hist_rec", "hist_app", "hist_time", "hist_valid", "box_w"):
+        for name in ("hist_rec", "hist_app", "hist_time", "hist_valid"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
@@ -216,6 +226,32 @@ class STTTracker:
             new = self.life.hits == 1
             self.state_w[new, :2] = self.origin[new, :2]
             self.state_w[new, 2:] = 0.0
+
+    def _boxes(self, index: np.ndarray) -> np.ndarray:
+        """(K, 7) written world boxes of the tracks ``index``.
+
+        x, y come from the state; z, size and heading axis are averaged over the last detections;
+        the heading is turned toward the velocity for moving tracks.
+        """
+        w = min(self.config.box_smoothing_frames, self.track_length)
+        rec = self.hist_rec[index, :w]
+        valid = self.hist_valid[index, :w, None].astype(np.float64)
+        n = np.maximum(valid.sum(axis=1), 1.0)
+        boxes = np.empty((len(index), 7))
+        boxes[:, :2] = self.state_w[index, :2]
+        boxes[:, 2:6] = (rec[..., 2:6] * valid).sum(axis=1) / n
+        theta = rec[..., 6]
+        axis = 0.5 * np.arctan2((np.sin(2 * theta) * valid[..., 0]).sum(axis=1),
+                                (np.cos(2 * theta) * valid[..., 0]).sum(axis=1))
+        speed = self.state_w[index, 2:4]
+        course = np.arctan2(speed[:, 1], speed[:, 0])
+        align = np.asarray(self.config.align_speed_mps)[np.searchsorted(
+            [int(t) for t in (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)],
+            self.life.types[index]).clip(0, 2)]
+        fast = np.hypot(speed[:, 0], speed[:, 1]) > align
+        reference = np.where(fast, course, theta[:, 0])
+        boxes[:, 6] = flip_towards(axis, reference)
+        return boxes
 
     def step(self, frame: Frame) -> BoxTable:
         """Consumes one frame and returns its confirmed tracks (vehicle frame).
@@ -246,7 +282,6 @@ class STTTracker:
                 arr = getattr(self, name)
                 arr[ti, 1:] = arr[ti, :-1]
                 arr[ti, 0] = value
-            self.box_w[ti] = det.boxes[di]
         keep = self.life.compact()
         self._keep(keep)
 
@@ -269,11 +304,9 @@ class STTTracker:
             self.hist_app = np.concatenate([self.hist_app, hist_app])
             self.hist_time = np.concatenate([self.hist_time, hist_time])
             self.hist_valid = np.concatenate([self.hist_valid, hist_valid])
-            self.box_w = np.concatenate([self.box_w, det.boxes[new]])
 
         self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
         out = np.flatnonzero(self.life.output_mask())
-        boxes = self.box_w[out].copy()
-        boxes[:, :2] = self.state_w[out, :2]
+        boxes = self._boxes(out)
         return tracks_table(frame, self.life.id_strings(out), self.life.types[out], boxes,
                             self.life.scores[out], self.state_w[out, 2:4], self.state_w[out, 4:6])

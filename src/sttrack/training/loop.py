@@ -76,14 +76,14 @@ class TrainConfig(FrozenConfig):
         checkpoint_every: steps between checkpoints (0: only at the end).
         log_every: steps between TensorBoard scalars.
         buffer_segments: segments per shuffle buffer.
-        threads: torch CPU threads per process (0: torch's default).
+        threads: torch CPU threads per process (0: torch's default; 1 suits a shared 2-core machine).
     """
 
     model: ModelConfig = ModelConfig()
     samples: SampleConfig = SampleConfig()
     loss: LossConfig = LossConfig()
     seed: int = 0
-    steps: int = 3000
+    steps: int = 2500
     batch_size: int = 512
     lr: float = 1e-3
     weight_decay: float = 0.03
@@ -100,7 +100,7 @@ class TrainConfig(FrozenConfig):
     checkpoint_every: int = 500
     log_every: int = 20
     buffer_segments: int = 16
-    threads: int = 0
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1 or self.lr <= 0:

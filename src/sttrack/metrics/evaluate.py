@@ -141,13 +141,9 @@ def _sequences_nbytes(seqs: dict[Any, ClassSequence]) -> int:
                if isinstance(v, np.ndarray))
 
 
-def _segment_result(labels: BoxTable | None, tracks: BoxTable | None, frames_micros: np.ndarray,
-                    level: int, config: EvalConfig, identity_cutoffs: tuple[float, ...] | None,
-                    clear: bool = True,
-                    seqs: dict[Any, ClassSequence] | None = None) -> EvalResult:
-    if seqs is None:
-        assert labels is not None and tracks is not None
-        seqs = build_sequences(labels, tracks, frames_micros, level=level, config=config)
+def _segment_result(seqs: dict[Any, ClassSequence], level: int, config: EvalConfig,
+                    identity_cutoffs: tuple[float, ...] | None, clear: bool = True) -> EvalResult:
+    """Counts of one prepared segment: CLEAR (if ``clear``) and identity (if cutoffs given)."""
     result = EvalResult.zeros(level, config, identity_cutoffs)
     cutoffs = float32_cutoffs(config.score_cutoffs)
     alphas = np.asarray(config.hota_alphas, np.float64)
@@ -235,17 +231,15 @@ def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, 
             seqs = build_sequences(lab, trk, _frames_of(lab, trk), level=level, config=config)
         return seqs
 
-    none = np.zeros(0, np.int64)
     if identity_cutoffs is not None:
         result = EvalResult.zeros(level, config, identity_cutoffs)
         for n in names:
-            result = result.merge(_segment_result(None, None, none, level, config,
-                                                  identity_cutoffs, seqs=prepared(n)))
+            result = result.merge(_segment_result(prepared(n), level, config, identity_cutoffs))
         return result
     first = EvalResult.zeros(level, config)
     for n in names:
         seqs = prepared(n)
-        first = first.merge(_segment_result(None, None, none, level, config, None, seqs=seqs))
+        first = first.merge(_segment_result(seqs, level, config, None))
         if identity:
             cache.put(n, seqs)
     if not identity:
@@ -253,8 +247,7 @@ def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, 
     cutoffs = first.best_cutoffs()
     second = EvalResult.zeros(level, config, cutoffs)
     for n in names:
-        second = second.merge(_segment_result(None, None, none, level, config, cutoffs,
-                                              clear=False, seqs=prepared(n)))
+        second = second.merge(_segment_result(prepared(n), level, config, cutoffs, clear=False))
     return dataclasses.replace(second, clear=first.clear)
 
 
@@ -293,16 +286,14 @@ def _phase1(name: str, *, data_dir: str, tracks_dir: str, level: int, config: Ev
             ) -> tuple[str, EvalResult, dict[Any, ClassSequence]]:
     """CLEAR counts of one segment, and its prepared sequences for the identity pass."""
     seqs = _load_sequences(name, data_dir, tracks_dir, level, config)
-    empty = np.zeros(0, np.int64)
-    return name, _segment_result(None, None, empty, level, config, None, True, seqs=seqs), seqs
+    return name, _segment_result(seqs, level, config, None), seqs
 
 
 def _phase2(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig,
             identity_cutoffs: tuple[float, ...]) -> EvalResult:
     """Identity counts of one segment at the given cutoffs (re-reading it)."""
     seqs = _load_sequences(name, data_dir, tracks_dir, level, config)
-    return _segment_result(None, None, np.zeros(0, np.int64), level, config, identity_cutoffs,
-                           False, seqs=seqs)
+    return _segment_result(seqs, level, config, identity_cutoffs, clear=False)
 
 
 def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int = 2,
@@ -367,7 +358,6 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
             bar.update(1)
     cutoffs = first.best_cutoffs()
     second = EvalResult.zeros(level, config, cutoffs)
-    empty = np.zeros(0, np.int64)
     with tqdm(total=len(names), desc="eval: IDF1/HOTA", unit="seg", disable=not progress) as bar:
         again: list[str] = []
         for name in names:
@@ -375,8 +365,7 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
             if kept is None:
                 again.append(name)
                 continue
-            second = second.merge(_segment_result(None, None, empty, level, config, cutoffs,
-                                                  False, seqs=kept))
+            second = second.merge(_segment_result(kept, level, config, cutoffs, clear=False))
             bar.update(1)
         for result in parallel_map(partial(_phase2, identity_cutoffs=cutoffs, **common), again,
                                    workers):

@@ -261,6 +261,28 @@ def test_segment_without_tracks_warns_once_and_counts_misses():
     assert m["num_objects_gt"] == 4 and m["miss"] == 0.5
 
 
+@pytest.mark.parametrize(("which", "change", "message"), [
+    ("tracks", {"boxes": (1, 4, np.nan)}, "tracks['s'], column 'width', row 1"),
+    ("tracks", {"boxes": (0, 0, np.inf)}, "tracks['s'], column 'center_x', row 0"),
+    ("tracks", {"scores": (1, 1.5)}, "tracks['s'], column 'score', row 1"),
+    ("labels", {"object_ids": (1, "a")}, "labels['s'], column 'object_id', row 1"),
+], ids=["nan box", "inf box", "score above 1", "duplicate gt id"])
+def test_bad_in_memory_input(which, change, message):
+    import dataclasses
+
+    lab = labels_table([gt(T0, "a", V, CAR), gt(T0, "b", V, box(30.0))])
+    trk = tracks_table([tr(T0, "t", V, CAR), tr(T0, "u", V, box(30.0))])
+    table = lab if which == "labels" else trk
+    (field, (*index, value)), = change.items()
+    arr = getattr(table, field).copy()
+    arr[tuple(index)] = value
+    table = dataclasses.replace(table, **{field: arr})
+    lab, trk = (table, trk) if which == "labels" else (lab, table)
+    with pytest.raises(InputError) as exc:
+        evaluate({"s": lab}, {"s": trk})
+    assert message in str(exc.value)
+
+
 def test_tracks_for_unknown_segment_is_an_error():
     with pytest.raises(InputError, match="no labels"):
         evaluate({"s": labels_table([gt(T0, "a", V, CAR)])},

@@ -32,7 +32,7 @@ from sttrack.metrics.clear import MOTA, best_cutoff_index, clear_counts, float32
 from sttrack.metrics.config import CLASS_KEYS, EvalConfig
 from sttrack.metrics.identity import hota_from_counts, identity_counts, idf1_from_counts
 from sttrack.metrics.matching import NUM_FIELDS
-from sttrack.metrics.sequence import ClassSequence, build_sequences
+from sttrack.metrics.sequence import ClassSequence, build_sequences, first_per_frame, id_codes
 from sttrack.types import TRACKED_TYPES
 
 
@@ -181,6 +181,31 @@ class _SequenceCache:
         return seqs
 
 
+def _check_in_memory(table: BoxTable, where: str, is_labels: bool) -> None:
+    """The file readers' value rules, for tables handed over in memory."""
+    from sttrack.types import BOX_COLUMNS
+
+    bad = ~np.isfinite(table.boxes)
+    if bad.any():
+        r, c = (int(x) for x in np.argwhere(bad)[0])
+        raise InputError(f"non-finite value {table.boxes[r, c]}", path=where,
+                         column=BOX_COLUMNS[c], row=r)
+    if table.scores is not None:
+        bad_s = ~((table.scores >= 0) & (table.scores <= 1))
+        if bad_s.any():
+            r = int(np.flatnonzero(bad_s)[0])
+            raise InputError(f"score {table.scores[r]} outside [0, 1]", path=where,
+                             column="score", row=r)
+    if is_labels and table.object_ids is not None and len(table):
+        codes = id_codes(table.object_ids)
+        ts = table.timestamps_micros
+        dup = ~first_per_frame(ts, codes)
+        if dup.any():
+            r = int(np.flatnonzero(dup)[0])
+            raise InputError(f"duplicate object_id {table.object_ids[r]!r} within frame {ts[r]}",
+                             path=where, column="object_id", row=r)
+
+
 def _frames_of(labels: BoxTable, tracks: BoxTable) -> np.ndarray:
     return np.union1d(labels.timestamps_micros, tracks.timestamps_micros).astype(np.int64)
 
@@ -220,6 +245,10 @@ def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, 
         raise InputError(f"tracks for segment {extra[0]!r}, which has no labels",
                          path=f"tracks[{extra[0]!r}]", column="segment", row=0)
     names = sorted(labels)
+    for n in names:
+        _check_in_memory(labels[n], f"labels[{n!r}]", is_labels=True)
+        if n in tracks:
+            _check_in_memory(tracks[n], f"tracks[{n!r}]", is_labels=False)
     _warn_missing([n for n in names if n not in tracks], "the tracks mapping")
     empty = BoxTable.empty(TableKind.TRACKS)
     cache = _SequenceCache()

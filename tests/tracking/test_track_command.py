@@ -10,14 +10,19 @@ import pytest
 from sttrack.cli import main
 from sttrack.data.io import read_tracks_folder
 from sttrack.tracking.base import track_folder
+from sttrack.tracking.kalman import KalmanConfig, to_toml
 
 
 @pytest.mark.parametrize("tracker", ["kf", "state-head"])
 def test_track_command_writes_tracks_and_stats(tiny_dataset, tmp_path, tracker):
     out = tmp_path / "tracks"
     stats = tmp_path / "stats.json"
+    # the dataclass defaults, so that the expectations do not move with the shipped tuning
+    config = tmp_path / "defaults.toml"
+    defaults = KalmanConfig().to_dict()
+    config.write_text(to_toml({"kf": defaults, "state-head": defaults}))
     main(["track", "--data", str(tiny_dataset), "--tracker", tracker, "--out", str(out),
-          "--stats", str(stats)])
+          "--stats", str(stats), "--config", str(config)])
     tables = read_tracks_folder(out)
     assert sorted(tables) == ["seg0", "seg1"]
     data = json.loads(stats.read_text())

@@ -100,6 +100,8 @@ def test_diagnostic_columns(strong_segments):
         np.testing.assert_array_equal(fp, ids == "")
         src = det.extra["sim_source"]
         assert {0, 2}.issubset(set(np.unique(src)))  # true detections and clutter
+        # duplicates carry their object's id and are not flagged as false positives
+        assert not fp[src == 4].any() and (ids[src == 4] != "").all()
         assert set(ids[~fp]) <= set(lab.object_ids)
         assert np.all((det.scores >= 0) & (det.scores <= 1))
         np.testing.assert_allclose(np.linalg.norm(det.features, axis=1), 1.0, atol=1e-5)
@@ -108,6 +110,34 @@ def test_diagnostic_columns(strong_segments):
         assert np.all(lab.num_lidar_points >= 0)
         assert (lab.num_lidar_points == 0).any()  # fully occluded objects are labelled
         assert np.all(lab.difficulty == 0)
+
+
+def test_all_error_sources_occur(strong_segments):
+    sources = set()
+    for seg in strong_segments:
+        sources |= set(np.unique(seg.detections.extra["sim_source"]).tolist())
+    assert {0, 2, 3, 4} <= sources  # true, clutter, ghosts, duplicates
+
+
+def test_ghosts_persist_in_the_world(strong_segments):
+    # a ghost stays at a fixed world position for several frames (unlike clutter)
+    persistent = 0
+    for seg in strong_segments:
+        det = seg.detections
+        for src, want in ((3, "ghost"), (2, "clutter")):
+            m = det.extra["sim_source"] == src
+            frame = np.searchsorted(seg.timestamps_micros, det.timestamps_micros[m])
+            pose = seg.world_from_vehicle[frame]
+            xy = np.einsum("nij,nj->ni", pose[:, :2, :2], det.boxes[m, :2]) + pose[:, :2, 3]
+            d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+            next_frame = frame[None, :] == frame[:, None] + 1
+            repeats = (next_frame & (d < 0.5)).any(axis=1).mean() if m.sum() else 0.0
+            if want == "ghost":
+                assert repeats > 0.5
+                persistent += 1
+            else:
+                assert repeats < 0.05
+    assert persistent == len(strong_segments)
 
 
 def test_every_frame_has_objects_and_labels_in_range(strong_segments):

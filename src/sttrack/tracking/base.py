@@ -327,13 +327,25 @@ class _Job:
     checkpoint: Path | None
 
 
-_WORKER_TRACKERS: dict[tuple[str, Path | None, Path | None], Tracker] = {}
+_WORKER_TRACKERS: dict[tuple[Any, ...], Tracker] = {}
+
+
+def _file_key(path: Path | None) -> tuple[Any, ...]:
+    if path is None:
+        return (None,)
+    try:
+        st = path.stat()
+        return (str(path), st.st_mtime_ns, st.st_size)
+    except OSError:
+        return (str(path),)
 
 
 def _run_job(job: _Job) -> np.ndarray:
-    key = (job.tracker_name, job.config_path, job.checkpoint)
+    # One tracker per process and setting (model loading is not free); a file that changed
+    # on disk is a new setting.
+    key = (job.tracker_name, *_file_key(job.config_path), *_file_key(job.checkpoint))
     tracker = _WORKER_TRACKERS.get(key)
-    if tracker is None:  # one tracker per process and setting (model loading is not free)
+    if tracker is None:
         tracker = build_tracker(job.tracker_name, job.config_path, job.checkpoint)
         _WORKER_TRACKERS[key] = tracker
     segment = DatasetFolder(job.data_dir).read_segment(job.segment, labels=False)

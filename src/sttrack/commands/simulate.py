@@ -14,8 +14,8 @@ from sttrack.data.simulate.config import PROFILE_NAMES
               help="Output dataset folder (must be absent or empty).")
 @click.option("--scenes", default=20, show_default=True, type=click.IntRange(min=1),
               help="Number of segments.")
-@click.option("--frames", default=200, show_default=True, type=click.IntRange(min=1),
-              help="Frames per segment (10 Hz).")
+@click.option("--frames", default=None, type=click.IntRange(min=1),
+              help="Frames per segment (10 Hz) [default: 200, or the --config file's].")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Dataset seed; segments are named sim-s<seed>-<index>.")
 @click.option("--detector", type=click.Choice(PROFILE_NAMES), default=None,
@@ -25,7 +25,8 @@ from sttrack.data.simulate.config import PROFILE_NAMES
 @click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False),
               default=None, help="TOML file with SimConfig fields (world and detector overrides).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def simulate(out: Path, scenes: int, frames: int, seed: int, detector: str | None, workers: int,
+def simulate(out: Path, scenes: int, frames: int | None, seed: int, detector: str | None,
+             workers: int,
              config_path: Path | None, quiet: bool) -> None:
     """Simulate a WOD-like dataset folder (labels, detections, poses) of driving segments.
 
@@ -36,6 +37,8 @@ def simulate(out: Path, scenes: int, frames: int, seed: int, detector: str | Non
     config = SimConfig.from_toml(config_path) if config_path is not None else None
     if config is None and detector is None:
         detector = "strong"
+    if frames is None:
+        frames = config.frames if config is not None else 200
     names = simulate_dataset(out, scenes=scenes, frames=frames, seed=seed, detector=detector,
                              workers=workers, progress=not quiet, config=config)
     click.echo(f"wrote {len(names)} segments x {frames} frames to {out}", err=True)

@@ -108,10 +108,15 @@ def test_cli_existing_output(tmp_path, capsys):
 
 def test_cli_writes_dataset_with_config(tmp_path):
     cfg = tmp_path / "sim.toml"
-    cfg.write_text('detector = "weak"\nlanes_main = 3\n')
-    main(["simulate", "--out", str(tmp_path / "o"), "--scenes", "1", "--frames", "8", "--quiet",
-          "--config", str(cfg)])
-    assert DatasetFolder(tmp_path / "o").segment_names() == ["sim-s0-0000"]
+    cfg.write_text('detector = "weak"\nlanes_main = 3\nframes = 6\n')
+    main(["simulate", "--out", str(tmp_path / "o"), "--scenes", "1", "--quiet", "--config",
+          str(cfg)])
+    folder = DatasetFolder(tmp_path / "o")
+    assert folder.segment_names() == ["sim-s0-0000"]
+    assert len(folder.read_segment("sim-s0-0000")) == 6  # the config's frames
+    main(["simulate", "--out", str(tmp_path / "p"), "--scenes", "1", "--quiet", "--config",
+          str(cfg), "--frames", "4"])
+    assert len(DatasetFolder(tmp_path / "p").read_segment("sim-s0-0000")) == 4
 
 
 def test_config_toml_detector_overrides(tmp_path):

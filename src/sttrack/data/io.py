@@ -377,8 +377,10 @@ def _float_column(table: pa.Table, name: str, path: Path, nullable: bool) -> np.
 
 
 def _read_parquet(path: Path) -> pa.Table:
+    # ParquetFile.read, unlike pq.read_table, does not import pandas (~0.2 s per process).
     try:
-        return pq.read_table(path)
+        with pq.ParquetFile(path) as f:
+            return f.read()
     except FileNotFoundError:
         raise InputError("file not found", path=path) from None
     except (pa.ArrowException, OSError) as exc:

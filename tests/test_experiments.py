@@ -322,6 +322,7 @@ def test_tiny_run_each_ablation_ran_with_its_own_setting(tiny_run):
         assert info["trainings"][key]["spec"]["detector"] == detector
         run = info["runs"][key]
         assert run["checkpoint"] == f"checkpoints/{key}.pt"
+        assert run["checkpoint_info"]["track_length"] == t and run["checkpoint_info"]["steps"] == 20
         assert run["split"] == f"val-{detector}"
         weights[key] = payload["model"]
     # The no-joint run trained the association first, then the heads alone: its weights differ

@@ -634,6 +634,22 @@ def _stt_checkpoint(config: ExperimentConfig, checkpoints: Path) -> Path | None:
     return None
 
 
+def _checkpoint_info(path: Path | None) -> dict[str, Any]:
+    """Provenance of a checkpoint: SHA-256 prefix, training steps, T, data-free summary."""
+    import hashlib
+
+    from sttrack.model.checkpoint import read_checkpoint
+    from sttrack.tracking.stt import packaged_checkpoint_path
+
+    path = packaged_checkpoint_path() if path is None else Path(path)
+    payload = read_checkpoint(path)
+    tc = payload.get("train_config", {})
+    return {"sha256": hashlib.sha256(path.read_bytes()).hexdigest()[:16],
+            "steps": tc.get("steps"), "batch_size": tc.get("batch_size"),
+            "joint": tc.get("joint"), "track_length": payload["model_config"].get("track_length"),
+            "d_model": payload["model_config"].get("d_model")}
+
+
 def commands_script(p: Plan, config: ExperimentConfig, out: Path,
                     argv: Sequence[str] | None = None) -> str:
     """The equivalent ``sttrack`` commands, stage by stage, for a reader to re-run any piece."""
@@ -769,6 +785,8 @@ def run_experiment(tables: Sequence[str], out: str | Path, config: ExperimentCon
                                (f"checkpoints/{r.training}.pt" if r.training else
                                 str(checkpoint) if checkpoint else "shipped")),
             }
+            if r.tracker == "stt":
+                runs_info[r.label]["checkpoint_info"] = _checkpoint_info(checkpoint)
 
         rendered: dict[str, str] = {}
         text: dict[str, str] = {}
@@ -831,11 +849,15 @@ def _report(p: Plan, config: ExperimentConfig, tables: Mapping[str, str], checks
                 f"{val.get('assoc_accuracy', float('nan')):.3f} | "
                 f"{val.get('vel_err_mps', float('nan')):.3f} | {s['wall_seconds']:.0f} |")
         parts.append("")
-    parts += ["## Tracking runs", "", "| run | tracker | split | checkpoint | frames | step p50 (ms) "
-              "| step p99 (ms) | track + eval (s) |", "|:---|:---|:---|:---|---:|---:|---:|---:|"]
+    parts += ["## Tracking runs", "", "| run | tracker | split | checkpoint (steps, sha256) | "
+              "frames | step p50 (ms) | step p99 (ms) | track + eval (s) |",
+              "|:---|:---|:---|:---|---:|---:|---:|---:|"]
     for label, r in runs.items():
-        st = r["stats"]
-        parts.append(f"| {label} | {r['tracker']} | {r['split']} | {r['checkpoint'] or '-'} | "
+        st, ck = r["stats"], r.get("checkpoint_info")
+        where = r["checkpoint"] or "-"
+        if ck:
+            where += f" ({ck['steps']}, {ck['sha256'][:8]})"
+        parts.append(f"| {label} | {r['tracker']} | {r['split']} | {where} | "
                      f"{st['frames']} | {st['step_ms_p50']:.2f} | {st['step_ms_p99']:.2f} | "
                      f"{r['seconds']:.1f} |")
     parts += ["", "## Run times (s)", "", "| stage | seconds |", "|:---|---:|"]

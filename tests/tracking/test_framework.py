@@ -127,3 +127,24 @@ def test_registry():
     assert {"kf", "state-head", "stt"} <= set(TRACKERS)
     with pytest.raises(InputError, match="unknown tracker"):
         build_tracker("nope")
+
+
+def test_sparse_giou_matches_geometry_module():
+    from sttrack.geometry.iou import giou_3d
+    from sttrack.tracking.association import giou_3d_pairs, giou_cost
+
+    rng = np.random.default_rng(4)
+    a = np.column_stack([rng.uniform(-5, 5, (30, 2)), rng.uniform(0, 1, 30),
+                         rng.uniform(0.5, 5, (30, 3)), rng.uniform(-np.pi, np.pi, 30)])
+    b = a[rng.permutation(30)[:20]] + rng.normal(scale=0.5, size=(20, 7)) * [1, 1, 0.2, 0, 0, 0, 0.3]
+    ref = giou_3d(a, b)
+    ii, jj = np.nonzero(np.ones_like(ref, bool))
+    np.testing.assert_allclose(giou_3d_pairs(a, b, ii, jj), ref[ii, jj], atol=1e-9)
+    ta, tb = np.ones(30, np.int8), np.ones(20, np.int8)
+    for gmin in (-1.0, 0.2):
+        cost = giou_cost(a, b, ta, tb, np.full(30, 4.0), np.full(30, gmin))
+        near = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1]) <= 4.0
+        admissible = near & (ref >= gmin)
+        # every admissible pair gets its exact cost; pairs left at inf are never admissible
+        np.testing.assert_allclose(cost[admissible], 1.0 - ref[admissible], atol=1e-9)
+        assert not (np.isinf(cost) & admissible).any()

@@ -40,18 +40,21 @@ class Assignment:
 
 @numba.njit(cache=True)
 def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det_types: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Admissible pairs, the isolated ones (sole candidate of both ends), and the rest.
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Splits the admissible pairs into isolated ones and one Hungarian sub-problem.
 
     Returns:
-        (M, N) admissible mask, (S,) rows and (S,) columns of the isolated pairs, and the rows
-        and columns with candidates that are not isolated.
+        (S,) rows and (S,) columns of the isolated pairs (sole candidate of both ends); the rows
+        (R,) and columns (C,) with candidates that are not isolated; their (R, C) cost matrix
+        with inadmissible pairs set to a constant above any sum of admissible costs; and its
+        (R, C) admissible mask.
     """
     m, n = cost.shape
     ok = np.zeros((m, n), np.bool_)
     row_deg = np.zeros(m, np.int64)
     col_deg = np.zeros(n, np.int64)
     row_last = np.full(m, -1, np.int64)
+    total = 0.0
     for i in range(m):
         for j in range(n):
             c = cost[i, j]
@@ -60,20 +63,20 @@ def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det
                 row_deg[i] += 1
                 col_deg[j] += 1
                 row_last[i] = j
+                total += abs(c)
     single_r = np.zeros(m, np.int64)
     single_c = np.zeros(m, np.int64)
     col_single = np.zeros(n, np.bool_)
     s = 0
+    rest_r = np.zeros(m, np.int64)
+    r = 0
     for i in range(m):
         if row_deg[i] == 1 and col_deg[row_last[i]] == 1:
             single_r[s] = i
             single_c[s] = row_last[i]
             col_single[row_last[i]] = True
             s += 1
-    rest_r = np.zeros(m, np.int64)
-    r = 0
-    for i in range(m):
-        if row_deg[i] > 0 and not (row_deg[i] == 1 and col_deg[row_last[i]] == 1):
+        elif row_deg[i] > 0:
             rest_r[r] = i
             r += 1
     rest_c = np.zeros(n, np.int64)
@@ -82,7 +85,17 @@ def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det
         if col_deg[j] > 0 and not col_single[j]:
             rest_c[c2] = j
             c2 += 1
-    return ok, single_r[:s], single_c[:s], rest_r[:r], rest_c[:c2]
+    big = 1e6 + 2.0 * total
+    sub = np.empty((r, c2))
+    sub_ok = np.zeros((r, c2), np.bool_)
+    for a in range(r):
+        for b in range(c2):
+            if ok[rest_r[a], rest_c[b]]:
+                sub[a, b] = cost[rest_r[a], rest_c[b]]
+                sub_ok[a, b] = True
+            else:
+                sub[a, b] = big
+    return single_r[:s], single_c[:s], rest_r[:r], rest_c[:c2], sub, sub_ok
 
 
 def assign(
@@ -115,14 +128,11 @@ def assign(
     cols = np.zeros(0, np.int64)
     if m and n:
         gate_mn = np.broadcast_to(np.asarray(gate, np.float64), (m, n))
-        admissible, rows, cols, rest_r, rest_c = _components(
+        rows, cols, rest_r, rest_c, sub, sub_ok = _components(
             cost, gate_mn, np.asarray(track_types, np.int64), np.asarray(det_types, np.int64))
         if len(rest_r) and len(rest_c):
-            ok = admissible[np.ix_(rest_r, rest_c)]
-            sub_cost = cost[np.ix_(rest_r, rest_c)]
-            big = 1e6 + 2.0 * float(np.abs(sub_cost[ok]).sum())
-            r, c = linear_sum_assignment(np.where(ok, sub_cost, big))
-            keep = ok[r, c]
+            r, c = linear_sum_assignment(sub)
+            keep = sub_ok[r, c]
             rows = np.concatenate([rows, rest_r[r[keep]]])
             cols = np.concatenate([cols, rest_c[c[keep]]])
     order = np.argsort(rows, kind="stable")
@@ -158,7 +168,10 @@ def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np
     top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
     bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
     inter = 0.0
-    if top_i > bot_i:
+    dx = a[i, 0] - b[j, 0]
+    dy = a[i, 1] - b[j, 1]
+    reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
+    if top_i > bot_i and dx * dx + dy * dy <= reach * reach:  # else the boxes are disjoint
         inter = intersection_area_pair(ca, cb) * (top_i - bot_i)
     vol_a = a[i, 3] * a[i, 4] * a[i, 5]
     vol_b = b[j, 3] * b[j, 4] * b[j, 5]
@@ -203,7 +216,7 @@ def giou_3d_pairs(a: FloatArray, b: FloatArray, ii: np.ndarray, jj: np.ndarray) 
 
 @numba.njit(cache=True)
 def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
-                     max_dist: np.ndarray) -> np.ndarray:
+                     max_dist: np.ndarray, giou_min: np.ndarray) -> np.ndarray:
     m = a.shape[0]
     n = b.shape[0]
     out = np.full((m, n), np.inf)
@@ -223,8 +236,15 @@ def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarra
                 continue
             dx = a[i, 0] - b[j, 0]
             dy = a[i, 1] - b[j, 1]
-            if dx * dx + dy * dy > d * d:
+            d2 = dx * dx + dy * dy
+            if d2 > d * d:
                 continue
+            if giou_min[i] > 0.0:
+                # Disjoint boxes have GIoU <= 0: with a positive gate they can never match, so
+                # the exact GIoU is needed only where circumscribed circles and z ranges overlap.
+                reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
+                if d2 > reach * reach or abs(a[i, 2] - b[j, 2]) >= 0.5 * (a[i, 5] + b[j, 5]):
+                    continue
             out[i, j] = 1.0 - _giou3d(a, b, i, j, ca, _corners(b[j]))
     return out
 
@@ -235,6 +255,7 @@ def giou_cost(
     track_types: np.ndarray,
     det_types: np.ndarray,
     max_center_dist: FloatArray,
+    giou_min: FloatArray | None = None,
 ) -> FloatArray:
     """``1 - GIoU3D`` for same-type pairs whose centres are within a distance; inf elsewhere.
 
@@ -244,6 +265,8 @@ def giou_cost(
         track_types: (M,) types.
         det_types: (N,) types.
         max_center_dist: (M,) per-track BEV centre-distance prefilter in metres.
+        giou_min: (M,) the gate each track will apply (GIoU >= giou_min); where it is positive,
+            disjoint pairs (which have GIoU <= 0) are left at inf without computing them.
 
     Returns:
         (M, N) cost in [0, 2], inf where not a candidate.
@@ -254,7 +277,8 @@ def giou_cost(
     return _giou_cost_dense(np.ascontiguousarray(track_boxes, np.float64),
                             np.ascontiguousarray(det_boxes, np.float64),
                             np.asarray(track_types, np.int64), np.asarray(det_types, np.int64),
-                            np.asarray(max_center_dist, np.float64))
+                            np.asarray(max_center_dist, np.float64),
+                            np.full(m, -1.0) if giou_min is None else np.asarray(giou_min, np.float64))
 
 
 def mahalanobis_cost(

@@ -616,7 +616,7 @@ class KalmanTracker:
         types = self.life.types
         if self.config.association is AssociationMetric.GIOU:
             cost = giou_cost(self._boxes(), det.boxes[det_idx], types, det.types[det_idx],
-                             self._lookup["max_dist"][types])
+                             self._lookup["max_dist"][types], self._lookup["giou_min"][types])
             gate = (1.0 - self._lookup["giou_min"][types])[:, None]
         else:
             cost = mahalanobis_cost(self._innovation_cov(), self._xy(), det.boxes[det_idx, :2],

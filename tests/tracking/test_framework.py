@@ -141,7 +141,7 @@ def test_sparse_giou_matches_geometry_module():
     ii, jj = np.nonzero(np.ones_like(ref, bool))
     np.testing.assert_allclose(giou_3d_pairs(a, b, ii, jj), ref[ii, jj], atol=1e-9)
     ta, tb = np.ones(30, np.int8), np.ones(20, np.int8)
-    for gmin in (-1.0, 0.2):
+    for gmin in (-1.0, -0.6, -0.3, -0.1, 0.2):
         cost = giou_cost(a, b, ta, tb, np.full(30, 4.0), np.full(30, gmin))
         near = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1]) <= 4.0
         admissible = near & (ref >= gmin)

@@ -239,11 +239,20 @@ def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarra
             d2 = dx * dx + dy * dy
             if d2 > d * d:
                 continue
-            if giou_min[i] > 0.0:
-                # Disjoint boxes have GIoU <= 0: with a positive gate they can never match, so
-                # the exact GIoU is needed only where circumscribed circles and z ranges overlap.
-                reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
-                if d2 > reach * reach or abs(a[i, 2] - b[j, 2]) >= 0.5 * (a[i, 5] + b[j, 5]):
+            reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
+            if d2 > reach * reach or abs(a[i, 2] - b[j, 2]) >= 0.5 * (a[i, 5] + b[j, 5]):
+                # Disjoint boxes: GIoU = U / C - 1 <= 0. With a positive gate they never match;
+                # otherwise bound C from below by the hull of the two inscribed discs (a
+                # trapezoid d (ra + rb) plus two half discs) times the taller height, and skip
+                # pairs whose bound already fails the gate. Exact: no admissible pair is lost.
+                if giou_min[i] > 0.0:
+                    continue
+                ra = 0.5 * min(a[i, 3], a[i, 4])
+                rb = 0.5 * min(b[j, 3], b[j, 4])
+                hull_lb = (np.sqrt(d2) * (ra + rb) + 0.5 * np.pi * (ra * ra + rb * rb)) * max(
+                    a[i, 5], b[j, 5])
+                union = a[i, 3] * a[i, 4] * a[i, 5] + b[j, 3] * b[j, 4] * b[j, 5]
+                if union / hull_lb - 1.0 < giou_min[i]:
                     continue
             out[i, j] = 1.0 - _giou3d(a, b, i, j, ca, _corners(b[j]))
     return out

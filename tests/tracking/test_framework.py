@@ -148,3 +148,27 @@ def test_sparse_giou_matches_geometry_module():
         # every admissible pair gets its exact cost; pairs left at inf are never admissible
         np.testing.assert_allclose(cost[admissible], 1.0 - ref[admissible], atol=1e-9)
         assert not (np.isinf(cost) & admissible).any()
+
+
+def test_world_helpers_match_transforms_with_roll_and_pitch():
+    from scipy.spatial.transform import Rotation
+
+    from sttrack.geometry.transforms import inverse_pose, rotate_vectors_2d, transform_boxes
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("zyx", [2.5, 0.03, -0.02]).as_matrix()
+    pose[:3, 3] = [100.0, -40.0, 3.0]
+    rng = np.random.default_rng(2)
+    boxes = np.column_stack([rng.uniform(-50, 50, (6, 3)), rng.uniform(1, 4, (6, 3)),
+                             rng.uniform(-np.pi, np.pi, 6)])
+    speed = rng.normal(size=(6, 2))
+    frame = _frame(pose, boxes, [1] * 6, speed=speed)
+    w = detections_in_world(frame)
+    np.testing.assert_allclose(w.boxes, transform_boxes(pose, boxes), atol=1e-9)
+    np.testing.assert_allclose(w.speed, rotate_vectors_2d(pose, speed), atol=1e-12)
+    out = tracks_table(frame, np.array(list("abcdef"), object), w.types, w.boxes, w.scores,
+                       w.speed, w.speed)
+    inv = inverse_pose(pose)
+    np.testing.assert_allclose(out.boxes, transform_boxes(inv, w.boxes), atol=1e-9)
+    np.testing.assert_allclose(out.speed, rotate_vectors_2d(inv, w.speed), atol=1e-12)
+    assert (out.boxes[:, 6] >= -np.pi).all() and (out.boxes[:, 6] < np.pi).all()

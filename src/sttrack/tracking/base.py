@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -50,7 +51,6 @@ import numpy as np
 from sttrack.data.io import BoxTable, DatasetFolder, Frame, Segment, write_table
 from sttrack.data.schema import TableKind
 from sttrack.errors import InputError
-from sttrack.geometry.transforms import inverse_pose, wrap_angle
 from sttrack.types import TRACKED_TYPES, BoolArray, FloatArray
 
 
@@ -200,11 +200,11 @@ def detections_in_world(frame: Frame) -> WorldDetections:
     pose = frame.world_from_vehicle
     feats = det.features if det.features is not None else np.zeros((len(det), 0), np.float32)
     scores = det.scores if det.scores is not None else np.ones(len(det), np.float32)
-    rot = _yaw_rotation(pose)
+    rot, yaw = _yaw_rotation(pose)
     boxes = det.boxes[index]
     world = boxes.copy()
     world[:, :3] = boxes[:, :3] @ pose[:3, :3].T + pose[:3, 3]
-    world[:, 6] = wrap_angle(boxes[:, 6] + np.arctan2(rot[1, 0], rot[0, 0]))
+    world[:, 6] = _wrap_in_place(boxes[:, 6] + yaw)
     return WorldDetections(
         boxes=world,
         types=det.types[index],
@@ -216,11 +216,19 @@ def detections_in_world(frame: Frame) -> WorldDetections:
     )
 
 
-def _yaw_rotation(a_from_b: FloatArray) -> FloatArray:
-    """(2, 2) rotation by the yaw of a pose (what ``rotate_vectors_2d`` applies)."""
-    yaw = np.arctan2(a_from_b[1, 0], a_from_b[0, 0])
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
+def _yaw_rotation(a_from_b: FloatArray) -> tuple[FloatArray, float]:
+    """(2, 2) rotation by the yaw of a pose (what ``rotate_vectors_2d`` applies), and the yaw."""
+    yaw = math.atan2(a_from_b[1, 0], a_from_b[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]]), yaw
+
+
+def _wrap_in_place(angle_rad: FloatArray) -> FloatArray:
+    """Wraps to [-pi, pi) like ``wrap_angle``, in place (one pass, the edge fixed after)."""
+    np.remainder(angle_rad + np.pi, 2.0 * np.pi, out=angle_rad)
+    angle_rad -= np.pi
+    angle_rad[angle_rad >= np.pi] -= 2.0 * np.pi
+    return angle_rad
 
 
 def tracks_table(
@@ -247,11 +255,12 @@ def tracks_table(
         TRACKS-kind table of M rows in the vehicle frame of ``frame``.
     """
     m = len(boxes_world)
-    vehicle_from_world = inverse_pose(frame.world_from_vehicle)
-    rot = _yaw_rotation(vehicle_from_world)
+    pose = frame.world_from_vehicle
+    rot_t = pose[:3, :3].T  # vehicle_from_world: x_v = R^T (x_w - t)
+    rot, yaw = _yaw_rotation(rot_t)  # the yaw of vehicle_from_world, as transform_boxes takes it
     boxes = np.array(boxes_world, dtype=np.float64).reshape(m, 7)
-    boxes[:, :3] = boxes[:, :3] @ vehicle_from_world[:3, :3].T + vehicle_from_world[:3, 3]
-    boxes[:, 6] = wrap_angle(boxes[:, 6] + np.arctan2(rot[1, 0], rot[0, 0]))
+    boxes[:, :3] = (boxes[:, :3] - pose[:3, 3]) @ rot_t.T
+    boxes[:, 6] = _wrap_in_place(boxes[:, 6] + yaw)
     # Built directly (not via from_columns): every row has the same timestamp, dtypes are known.
     return BoxTable(
         timestamps_micros=np.full(m, frame.timestamp_micros, np.int64),

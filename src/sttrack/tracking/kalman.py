@@ -653,7 +653,8 @@ class KalmanTracker:
         boxes = det.boxes[di]
         r_pos2 = self._lookup["r_pos"][types] ** 2
         if self._ctra:
-            meas_yaw = flip_towards(boxes[:, 6], self.state[ti, 2])
+            th = self.state[ti, 2]
+            meas_yaw = th + flip_delta(boxes[:, 6], th)  # within 90° of the course; innovation wrapped
             meas = np.column_stack([boxes[:, :2], meas_yaw])
             var = np.column_stack([r_pos2, r_pos2, self._lookup["r_yaw"][types] ** 2])
             _ctra_update_inplace(self.state, self.cov, ti.astype(np.int64), meas, var)
@@ -667,12 +668,16 @@ class KalmanTracker:
         self.yaw[ti] = _wrap(self.yaw[ti] + wy * flip_delta(boxes[:, 6], self.yaw[ti]))
 
     def _align_heading(self) -> None:
-        speed, _ = self._motion()
         align = self._lookup["align_speed"][self.life.types]
-        fast = speed[:, 0] ** 2 + speed[:, 1] ** 2 > align * align
+        if self._ctra:  # the state holds the course and the signed speed along it
+            fast = np.abs(self.state[:, 3]) > align
+            course = self.state[fast, 2]
+        else:
+            vx, vy = self.state[:, 2], self.state[:, 3]
+            fast = vx * vx + vy * vy > align * align
+            course = np.arctan2(vy[fast], vx[fast])
         if fast.any():
-            course = np.arctan2(speed[fast, 1], speed[fast, 0])
-            self.yaw[fast] = flip_towards(self.yaw[fast], course)
+            self.yaw[fast] = _wrap(course + flip_delta(self.yaw[fast], course))
 
     def _birth(self, det: WorldDetections, di: np.ndarray) -> np.ndarray:
         """Starts tracks from the unmatched detections ``di`` that pass the birth score.

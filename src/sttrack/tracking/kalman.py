@@ -498,6 +498,34 @@ def _axis_update(state: np.ndarray, cov: np.ndarray, index: np.ndarray, measured
                     cov[i, a + 2 * r, a + 2 * c] -= gain[r] * p0[c]
 
 
+@numba.njit(cache=True)
+def _smooth_box_inplace(z: np.ndarray, size: np.ndarray, yaw: np.ndarray, index: np.ndarray,
+                        boxes: np.ndarray, w_size: np.ndarray, w_yaw: np.ndarray) -> None:
+    """Exponential averages of z, size and flip-corrected heading of tracks ``index``.
+
+    Args:
+        z: (M,) centre heights, updated in place.
+        size: (M, 3) sizes, updated in place.
+        yaw: (M,) box headings, updated in place.
+        index: (K,) updated tracks.
+        boxes: (K, 7) their detections.
+        w_size: (K,) weight of the detection in the z / size average.
+        w_yaw: (K,) weight of the detection in the heading average.
+    """
+    two_pi = 2.0 * np.pi
+    for k in range(len(index)):
+        i = index[k]
+        z[i] += w_size[k] * (boxes[k, 2] - z[i])
+        for c in range(3):
+            size[i, c] += w_size[k] * (boxes[k, 3 + c] - size[i, c])
+        d = (boxes[k, 6] - yaw[i] + np.pi) % two_pi - np.pi
+        if d > 0.5 * np.pi:  # 180° flip correction, as flip_delta
+            d -= np.pi
+        elif d < -0.5 * np.pi:
+            d += np.pi
+        yaw[i] = (yaw[i] + w_yaw[k] * d + np.pi) % two_pi - np.pi
+
+
 def _wrap(angle_rad: FloatArray) -> FloatArray:
     """Fast wrap to [-pi, pi] for internal state (outputs go through ``wrap_angle``)."""
     return np.remainder(angle_rad + np.pi, 2.0 * np.pi) - np.pi  # type: ignore[no-any-return]
@@ -661,11 +689,8 @@ class KalmanTracker:
         else:
             _axis_update(self.state, self.cov, ti.astype(np.int64),
                          np.ascontiguousarray(boxes[:, :2]), r_pos2)
-        w = self._lookup["smooth_size"][types]
-        self.z[ti] += w * (boxes[:, 2] - self.z[ti])
-        self.size[ti] += w[:, None] * (boxes[:, 3:6] - self.size[ti])
-        wy = self._lookup["smooth_yaw"][types]
-        self.yaw[ti] = _wrap(self.yaw[ti] + wy * flip_delta(boxes[:, 6], self.yaw[ti]))
+        _smooth_box_inplace(self.z, self.size, self.yaw, ti.astype(np.int64), boxes,
+                            self._lookup["smooth_size"][types], self._lookup["smooth_yaw"][types])
 
     def _align_heading(self) -> None:
         align = self._lookup["align_speed"][self.life.types]

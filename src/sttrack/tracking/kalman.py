@@ -694,9 +694,10 @@ class KalmanTracker:
 
     def _align_heading(self) -> None:
         align = self._lookup["align_speed"][self.life.types]
-        if self._ctra:  # the state holds the course and the signed speed along it
-            fast = np.abs(self.state[:, 3]) > align
-            course = self.state[fast, 2]
+        if self._ctra:  # the state holds an axis θ and the signed speed v along it
+            v = self.state[:, 3]
+            fast = np.abs(v) > align
+            course = np.where(v[fast] >= 0.0, self.state[fast, 2], self.state[fast, 2] + np.pi)
         else:
             vx, vy = self.state[:, 2], self.state[:, 3]
             fast = vx * vx + vy * vy > align * align

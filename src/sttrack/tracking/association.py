@@ -58,7 +58,8 @@ def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det
     for i in range(m):
         for j in range(n):
             c = cost[i, j]
-            if track_types[i] == det_types[j] and np.isfinite(c) and c <= gate[i, j]:
+            g = gate[i, j] if gate.shape[1] > 1 else gate[i, 0]
+            if track_types[i] == det_types[j] and np.isfinite(c) and c <= g:
                 ok[i, j] = True
                 row_deg[i] += 1
                 col_deg[j] += 1
@@ -127,9 +128,13 @@ def assign(
     rows = np.zeros(0, np.int64)
     cols = np.zeros(0, np.int64)
     if m and n:
-        gate_mn = np.broadcast_to(np.asarray(gate, np.float64), (m, n))
+        gate_arr = np.asarray(gate, np.float64)
+        if gate_arr.ndim == 2 and gate_arr.shape == (m, 1):
+            gate_mg = gate_arr  # the usual per-track gate: no (M, N) broadcast needed
+        else:
+            gate_mg = np.broadcast_to(gate_arr, (m, n))
         rows, cols, rest_r, rest_c, sub, sub_ok = _components(
-            cost, gate_mn, np.asarray(track_types, np.int64), np.asarray(det_types, np.int64))
+            cost, gate_mg, np.asarray(track_types), np.asarray(det_types))
         if len(rest_r) and len(rest_c):
             r, c = linear_sum_assignment(sub)
             keep = sub_ok[r, c]

@@ -196,22 +196,25 @@ def detections_in_world(frame: Frame) -> WorldDetections:
     """
     det = frame.detections
     ok = valid_detections(det)
-    index = np.arange(len(det)) if ok.all() else np.flatnonzero(ok)
+    n = len(det)
+    every = bool(ok.all())
+    index = np.arange(n) if every else np.flatnonzero(ok)
+    take: np.ndarray | slice = slice(None) if every else index  # a slice copies nothing
     pose = frame.world_from_vehicle
-    feats = det.features if det.features is not None else np.zeros((len(det), 0), np.float32)
-    scores = det.scores if det.scores is not None else np.ones(len(det), np.float32)
+    feats = det.features if det.features is not None else np.zeros((n, 0), np.float32)
+    scores = det.scores if det.scores is not None else np.ones(n, np.float32)
     rot, yaw = _yaw_rotation(pose)
-    boxes = det.boxes[index]
+    boxes = det.boxes[take]
     world = boxes.copy()
     world[:, :3] = boxes[:, :3] @ pose[:3, :3].T + pose[:3, 3]
     world[:, 6] = _wrap_in_place(boxes[:, 6] + yaw)
     return WorldDetections(
         boxes=world,
-        types=det.types[index],
-        scores=scores[index].astype(np.float64),
-        speed=det.speed[index] @ rot.T,
-        accel=det.accel[index] @ rot.T,
-        features=feats[index],
+        types=det.types[take],
+        scores=scores[take].astype(np.float64),
+        speed=det.speed[take] @ rot.T,
+        accel=det.accel[take] @ rot.T,
+        features=feats[take],
         index=index,
     )
 

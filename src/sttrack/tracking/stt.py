@@ -74,8 +74,8 @@ class STTConfig(FrozenConfig):
         threads: torch CPU threads (0: leave torch's setting).
     """
 
-    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.5, min_hits=2, max_age=3,
-                                                 max_coast_output=2, score_decay=0.8)
+    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.7, min_hits=2, max_age=12,
+                                                 max_coast_output=2, score_decay=0.5)
     assoc_threshold: float = 0.3
     min_score: float = 0.1
     context_radius_m: float = 0.0

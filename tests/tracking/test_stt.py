@@ -162,3 +162,84 @@ def test_shipped_checkpoint_estimates_constant_velocity():
     j = d.argmin(axis=1)
     err = np.linalg.norm(out.speed - lab.speed[j], axis=1)
     assert len(out) >= 5 and np.median(err) < 1.0
+
+
+# -- association options (two stages, track score, birth suppression) -------------------------
+
+
+def _clean_run(config, frames=10, seed=21):
+    """The shipped model tracks 5 clean objects for ``frames`` frames; returns tracker, frames."""
+    model, _ = load_model(SHIPPED)
+    seg = labelled_segment("opt", frames=frames + 2, objects=5, seed=seed, fp_per_frame=0.0,
+                           miss_rate=0.0, noise_m=0.05, feature_dim=model.config.appearance_dim)
+    tracker = STTTracker(model, config)
+    frames_ = list(seg.frames())
+    for fr in frames_[:frames]:
+        tracker.step(dataclasses.replace(fr, detections=dataclasses.replace(
+            fr.detections, scores=np.full(len(fr.detections), 0.9))))
+    return tracker, frames_[frames]
+
+
+def _with(detections, scores=None, extra=None):
+    from sttrack.tracking.base import concat_tables
+
+    det = detections if scores is None else dataclasses.replace(
+        detections, scores=np.full(len(detections), scores, np.float64))
+    return det if extra is None else concat_tables(TableKind.DETECTIONS, [det, extra])
+
+
+@needs_shipped
+@pytest.mark.parametrize(("two_stage", "born"), [(True, 0), (False, 1)],
+                         ids=["two stages: low dets never start tracks", "one stage"])
+def test_two_stage_low_score_updates_but_never_births(two_stage, born):
+    life = STTConfig().lifecycle.replace(birth_score=0.2, min_hits=1)
+    tracker, frame = _clean_run(STTConfig(lifecycle=life, two_stage=two_stage, high_score=0.5))
+    ids = set(tracker.life.id_str)
+    det = frame.detections
+    far = det.take(np.array([0]))
+    far = dataclasses.replace(far, boxes=far.boxes + np.array([30.0, 30.0, 0, 0, 0, 0, 0]))
+    out = tracker.step(dataclasses.replace(frame, detections=_with(det, 0.3, _with(far, 0.3))))
+    assert (tracker.life.misses[:len(ids)] == 0).all()  # every track took its low-score detection
+    assert set(out.object_ids) >= ids
+    assert len(tracker.life) == len(ids) + born
+
+
+@needs_shipped
+def test_association_score_mode():
+    det_t, frame = _clean_run(STTConfig(score_mode="detection"))
+    assoc_t, frame_b = _clean_run(STTConfig(score_mode="association"))
+    a = det_t.step(dataclasses.replace(frame, detections=_with(frame.detections, 0.8)))
+    b = assoc_t.step(dataclasses.replace(frame_b, detections=_with(frame_b.detections, 0.8)))
+    assert len(a) == len(b) == 5
+    np.testing.assert_allclose(a.scores, 0.8)
+    assert (b.scores < 0.8).all() and (b.scores > 0.8 * STTConfig().assoc_threshold).all()
+
+
+@needs_shipped
+@pytest.mark.parametrize(("options", "max_born"),
+                         [({}, 5), ({"birth_min_dist_m": 1.0}, 0),
+                          ({"birth_suppress_prob": 0.05}, 2)],
+                         ids=["no suppression: duplicates start tracks", "min distance",
+                              "lost TDI match"])
+def test_duplicates_do_not_start_tracks(options, max_born):
+    tracker, frame = _clean_run(STTConfig(**options))
+    m = len(tracker.life)
+    det = _with(frame.detections, 0.9)
+    dup = dataclasses.replace(det, boxes=det.boxes + np.array([0.3, 0.2, 0, 0, 0, 0, 0]))
+    tracker.step(dataclasses.replace(frame, detections=_with(det, None, dup)))
+    born = len(tracker.life) - m
+    assert born <= max_born
+    if not options:
+        assert born == 5  # every duplicate lost the assignment and started a track
+    # (the TDI suppression relies on the model scoring the duplicate: most, not all, are)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{"high_score": 0.05, "min_score": 0.1}, {"score_mode": "max"},
+     {"birth_suppress_prob": 1.5}, {"birth_min_dist_m": -1.0}],
+    ids=["high below min", "unknown score mode", "suppress prob > 1", "negative distance"],
+)
+def test_bad_association_options(options):
+    with pytest.raises(ValueError):
+        STTConfig(**options)

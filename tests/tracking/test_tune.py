@@ -10,6 +10,7 @@ import pytest
 from sttrack.cli import main
 from sttrack.data.io import BoxTable, DatasetFolder, Segment
 from sttrack.data.schema import TableKind
+from sttrack.errors import InputError
 from sttrack.tracking.base import build_tracker
 from sttrack.tracking.kalman import KalmanConfig
 from sttrack.tracking.lifecycle import LifecycleConfig
@@ -80,3 +81,72 @@ def test_tune_errors(tmp_path, capsys, args, message):
         main(["tune", *args, "--out", str(tmp_path / "o.toml")])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+# -- the same tuner on the stt tracker ---------------------------------------------------------
+
+_needs_shipped = pytest.mark.skipif(
+    not __import__("sttrack.tracking.stt", fromlist=["x"]).packaged_checkpoint_path().is_file(),
+    reason="no shipped checkpoint")
+
+
+def _stt_segments(frames=15):
+    from sttrack.model.checkpoint import load_model
+    from sttrack.tracking.stt import packaged_checkpoint_path
+    from tests.training.synthetic import labelled_segment as stt_segment
+
+    model, _ = load_model(packaged_checkpoint_path())
+    return model, [stt_segment(f"t{i}", frames=frames, objects=4, seed=40 + i,
+                               feature_dim=model.config.appearance_dim) for i in range(2)]
+
+
+@_needs_shipped
+def test_tune_stt_improves_a_bad_start():
+    from sttrack.tracking.stt import STTConfig, STTTracker
+    from sttrack.tracking.tuning import STT_SEARCH_SPACE
+
+    model, segs = _stt_segments()
+
+    def make(config):
+        return STTTracker(model, config)
+
+    bad = STTConfig(lifecycle=STTConfig().lifecycle.replace(birth_score=0.99))
+    best, trials = tune(bad, segs, rounds=1, keys=["lifecycle.birth_score"],
+                        space=STT_SEARCH_SPACE, make_tracker=make)
+    assert isinstance(best, STTConfig) and best.lifecycle.birth_score < 0.99
+    assert [t.key for t in trials] == ["start"] + ["lifecycle.birth_score"] * 4
+    assert max(t.objective for t in trials) > trials[0].objective + 0.1
+    assert trials[-1].objective == pytest.approx(
+        score_config(STTConfig(lifecycle=bad.lifecycle.replace(birth_score=0.8)), segs,
+                     make_tracker=make)[0])
+    with pytest.raises(InputError, match="unknown tuning key.*two_stage"):
+        tune(bad, segs, keys=["vehicle.q"], space=STT_SEARCH_SPACE, make_tracker=make)
+
+
+@_needs_shipped
+def test_tune_command_stt_writes_loadable_config(tmp_path):
+    _, segs = _stt_segments(frames=12)
+    folder = DatasetFolder(tmp_path / "dev")
+    folder.write_segment(segs[0])
+    out = tmp_path / "stt.toml"
+    main(["tune", "--tracker", "stt", "--data", str(folder.root), "--out", str(out),
+          "--keys", "score_mode", "--frames", "8", "--rounds", "1"])
+    text = out.read_text()
+    assert "[stt]" in text and "[kf]" not in text and "first 8 frames" in text
+    tracker = build_tracker("stt", out)
+    assert tracker.config.score_mode in ("detection", "association")
+    assert tracker.config.align_speed_mps == (2.0, 1.0, 1.5)
+
+
+@pytest.mark.parametrize(("frames", "expected"), [(5, 5), (20, 20), (50, 20)],
+                         ids=["cut", "exact length", "longer than the segment"])
+def test_head_segment(frames, expected):
+    from sttrack.tracking.tuning import head_segment
+
+    seg = labelled_segment("h", frames=20)
+    cut = head_segment(seg, frames)
+    assert len(cut) == expected
+    end = seg.timestamps_micros[expected - 1]
+    assert (cut.detections.timestamps_micros <= end).all()
+    assert len(cut.detections) == int((seg.detections.timestamps_micros <= end).sum())
+    assert len(cut.labels) == int((seg.labels.timestamps_micros <= end).sum())

@@ -46,6 +46,7 @@ from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
 from sttrack.types import FrozenConfig, ObjectType
 
 DEFAULT_CHECKPOINT = "stt_default.pt"
+SCORE_MODES = ("detection", "association")
 
 
 def packaged_checkpoint_path() -> Path:
@@ -72,6 +73,21 @@ class STTConfig(FrozenConfig):
         align_speed_mps: above this speed (vehicle, pedestrian, cyclist) the written heading is
             turned by 180 degrees where it points against the estimated velocity.
         threads: torch CPU threads (0: leave torch's setting).
+        two_stage: SimpleTrack-style second association stage: tracks left unmatched by the
+            first stage (detections with score >= ``high_score``) are matched, on the same TDI
+            probabilities, to the detections with ``min_score <= score < high_score``; those
+            update tracks but never start one. False: one stage over every detection >=
+            ``min_score`` (births still need ``lifecycle.birth_score``).
+        high_score: the first stage's lowest detection score (with ``two_stage``).
+        score_mode: the written track score (what the evaluator's cutoff sweep ranks):
+            ``"detection"`` the matched detection's score; ``"association"`` the TDI association
+            probability times the detection's score (a new track: its detection's score). Either
+            is multiplied by ``lifecycle.score_decay`` per coasted frame.
+        birth_suppress_prob: an unmatched detection that some track's TDI gave at least this
+            association probability (it lost in the assignment: a duplicate box of a tracked
+            object) starts no track (0: off).
+        birth_min_dist_m: an unmatched detection closer than this (centre distance, same type) to
+            a detection matched this frame starts no track (0: off).
     """
 
     lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.7, min_hits=2, max_age=12,
@@ -84,10 +100,21 @@ class STTConfig(FrozenConfig):
     box_smoothing_frames: int = 5
     align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
+    two_stage: bool = False
+    high_score: float = 0.5
+    score_mode: str = "detection"
+    birth_suppress_prob: float = 0.0
+    birth_min_dist_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:
             raise ValueError("assoc_threshold must be in (0, 1)")
+        if not 0.0 <= self.min_score <= self.high_score <= 1.0:
+            raise ValueError("need 0 <= min_score <= high_score <= 1")
+        if self.score_mode not in SCORE_MODES:
+            raise ValueError(f"score_mode must be one of {', '.join(SCORE_MODES)}")
+        if not 0.0 <= self.birth_suppress_prob <= 1.0 or self.birth_min_dist_m < 0:
+            raise ValueError("birth_suppress_prob must be in [0, 1] and birth_min_dist_m >= 0")
         if self.context_radius_m < 0 or self.threads < 0 or self.box_smoothing_frames < 1:
             raise ValueError("context_radius_m and threads must be >= 0")
 
@@ -165,12 +192,12 @@ class STTTracker:
                              "run without them", column="features")
         return features.astype(np.float32)
 
-    def _associate(self, rec: np.ndarray, app: np.ndarray, types: np.ndarray, usable: np.ndarray,
-                   t_now: float) -> tuple[np.ndarray, np.ndarray]:
+    def _probabilities(self, rec: np.ndarray, app: np.ndarray, types: np.ndarray,
+                       usable: np.ndarray, t_now: float) -> np.ndarray | None:
+        """(M, N) TDI association probabilities (0 outside each track's context), or None."""
         m, n = len(self.life), len(rec)
-        empty = np.zeros(0, np.int64)
         if m == 0 or n == 0 or not usable.any():
-            return empty, empty
+            return None
         dt = t_now - self.tau_s
         s = self.state_w
         pred = s[:, :2] + s[:, 2:4] * dt + 0.5 * s[:, 4:6] * dt * dt
@@ -178,7 +205,7 @@ class STTTracker:
         ok = (dist < self.radius) & (self.life.types[:, None] == types[None, :]) & usable[None, :]
         active = np.flatnonzero(ok.any(axis=1))
         if len(active) == 0:
-            return empty, empty
+            return None
         ok = ok[active]
         k = min(self.context_size, int(ok.sum(axis=1).max()))
         nearest = np.argsort(np.where(ok, dist[active], np.inf), axis=1, kind="stable")[:, :k]
@@ -190,11 +217,51 @@ class STTTracker:
             logits, _ = self.model.interact(self.query[active], torch.from_numpy(feats),  # type: ignore[operator]
                                             torch.from_numpy(valid))
             prob = torch.sigmoid(logits).numpy().astype(np.float64)
-        cost = np.full((m, n), np.inf)
+        full = np.zeros((m, n))
         rows = np.broadcast_to(active[:, None], nearest.shape)
-        cost[rows[valid], nearest[valid]] = 1.0 - prob[valid]
-        a = assign(cost, self.life.types, types, 1.0 - self.config.assoc_threshold)
-        return a.tracks, a.detections
+        full[rows[valid], nearest[valid]] = prob[valid]
+        return full
+
+    def _associate(self, prob: np.ndarray | None, types: np.ndarray, scores: np.ndarray,
+                   usable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hungarian on ``1 - p`` (one or two score stages); matched tracks and detections."""
+        empty = np.zeros(0, np.int64)
+        if prob is None:
+            return empty, empty
+        c = self.config
+        cost = np.where(prob > 0.0, 1.0 - prob, np.inf)
+        gate = 1.0 - c.assoc_threshold
+        if not c.two_stage:
+            a = assign(cost, self.life.types, types, gate)
+            return a.tracks, a.detections
+        high = np.flatnonzero(usable & (scores >= c.high_score))
+        a1 = assign(cost[:, high], self.life.types, types[high], gate)
+        ti, di = [a1.tracks], [high[a1.detections]]
+        low = np.flatnonzero(usable & (scores < c.high_score))
+        rest = a1.unmatched_tracks
+        if len(low) and len(rest):
+            a2 = assign(cost[np.ix_(rest, low)], self.life.types[rest], types[low], gate)
+            ti.append(rest[a2.tracks])
+            di.append(low[a2.detections])
+        return np.concatenate(ti), np.concatenate(di)
+
+    def _births(self, rec: np.ndarray, types: np.ndarray, scores: np.ndarray,
+                usable: np.ndarray, prob: np.ndarray | None, di: np.ndarray) -> np.ndarray:
+        """Indices of the unmatched detections that start tracks."""
+        c = self.config
+        free = usable.copy()
+        free[di] = False
+        if c.two_stage:
+            free &= scores >= c.high_score
+        free &= self.life.birth_mask(scores)
+        if prob is not None and c.birth_suppress_prob > 0.0:
+            free &= prob.max(axis=0) < c.birth_suppress_prob
+        if c.birth_min_dist_m > 0.0 and len(di) and free.any():
+            cand = np.flatnonzero(free)
+            d = np.hypot(rec[cand, None, 0] - rec[None, di, 0], rec[cand, None, 1] - rec[None, di, 1])
+            near = (d < c.birth_min_dist_m) & (types[cand, None] == types[None, di])
+            free[cand[near.any(axis=1)]] = False
+        return np.flatnonzero(free)
 
     def _keep(self, mask: np.ndarray) -> None:
         for name in ("hist_rec", "hist_app", "hist_time", "hist_valid"):
@@ -273,8 +340,13 @@ class STTTracker:
         app = self._appearance(det.features, n)
         usable = det.scores >= self.config.min_score
 
-        ti, di = self._associate(rec, app, det.types, usable, t_now)
-        self.life.update(ti, det.scores[di])
+        prob = self._probabilities(rec, app, det.types, usable, t_now)
+        ti, di = self._associate(prob, det.types, det.scores, usable)
+        new = self._births(rec, det.types, det.scores, usable, prob, di)
+        track_scores = det.scores[di]
+        if self.config.score_mode == "association" and prob is not None:
+            track_scores = track_scores * prob[ti, di]
+        self.life.update(ti, track_scores)
         if len(ti):
             for name, value in (("hist_rec", rec[di]), ("hist_app", app[di]),
                                 ("hist_time", np.full(len(di), t_now)),
@@ -285,10 +357,6 @@ class STTTracker:
         keep = self.life.compact()
         self._keep(keep)
 
-        free = np.ones(n, bool)
-        free[di] = False
-        new = np.flatnonzero(free & usable)
-        new = new[self.life.birth_mask(det.scores[new])]
         if len(new):
             self.life.birth(det.types[new], det.scores[new])
             b, t, f = len(new), self.track_length, self.appearance_dim

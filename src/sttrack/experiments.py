@@ -22,9 +22,9 @@ profiles, and likewise the training splits (``train_seed`` >= 1000). Simulated t
 its per-segment sample cache are shared by all trainings of a profile (the cache is keyed by the
 sample settings, so the T ablations add their own entries).
 
-Determinism: the same config gives the same bytes in every table and eval JSON. ``workers`` is
-part of that config: it is also the trainings' torch thread count, and torch's CPU reductions
-(hence the weights' last bits, and possibly a rounded table cell) depend on it.
+Determinism: the same config gives the same bytes in every table and eval JSON. ``train_threads``
+is part of that config: torch's CPU reductions (hence the weights' last bits, and possibly a
+rounded table cell) depend on the thread count.
 
 Output folder (built under a temporary name and renamed at the end, see
 :func:`sttrack.pipeline.staged_output`)::
@@ -121,7 +121,9 @@ class ExperimentConfig(FrozenConfig):
             experiment's own T = 10 joint strong checkpoint, else a file path.
         kf_config: tracker TOML for ``kf`` and ``state-head`` ("": the shipped, tuned one).
         level: difficulty level of the evaluation (paper: 2).
-        workers: processes for simulation, tracking and evaluation; torch threads of training.
+        workers: processes for simulation, tracking and evaluation.
+        train_threads: torch threads of each training (1: a second OpenMP thread on a shared
+            2-core machine made training 25x slower when another process took a core).
         keep_cache: keep the training sample caches (``OUT/cache``, large) after training.
     """
 
@@ -139,6 +141,7 @@ class ExperimentConfig(FrozenConfig):
     kf_config: str = ""
     level: int = 2
     workers: int = 2
+    train_threads: int = 1
     keep_cache: bool = False
 
     def __post_init__(self) -> None:
@@ -150,7 +153,7 @@ class ExperimentConfig(FrozenConfig):
             raise ValueError(f"train_seed must be >= {MIN_TRAIN_SEED} (training seeds never "
                              f"overlap evaluation seeds), got {self.train_seed}")
         for name in ("val_scenes", "val_frames", "train_scenes", "train_frames", "train_steps",
-                     "train_batch", "workers"):
+                     "train_batch", "workers", "train_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.train_frames < 2 or self.val_frames < 2:
@@ -366,7 +369,7 @@ def ablation_train_overrides(config: ExperimentConfig) -> dict[str, Any]:
         "seed": config.train_seed,
         "val_every": 0,
         "checkpoint_every": 0,
-        "threads": config.workers,
+        "threads": config.train_threads,
     }
 
 

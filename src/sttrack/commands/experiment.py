@@ -57,8 +57,9 @@ def _d(name: str) -> str:
 @click.option("--level", type=click.Choice(["1", "2"]), default=None,
               help="Difficulty level" + _d("level"))
 @click.option("--workers", type=click.IntRange(1, 256), default=None,
-              help="Processes for simulation, tracking and evaluation; training threads"
-                   + _d("workers"))
+              help="Processes for simulation, tracking and evaluation" + _d("workers"))
+@click.option("--train-threads", type=click.IntRange(1, 256), default=None,
+              help="Torch threads of each training" + _d("train_threads"))
 @click.option("--keep-cache", is_flag=True, default=None,
               help="Keep the training sample caches in --out (large; deleted by default).")
 @click.option("--replace", is_flag=True, help="Replace an earlier experiment run in --out.")

@@ -243,3 +243,20 @@ def test_duplicates_do_not_start_tracks(options, max_born):
 def test_bad_association_options(options):
     with pytest.raises(ValueError):
         STTConfig(**options)
+
+
+@needs_shipped
+@pytest.mark.parametrize(("options", "fraction"),
+                         [({"size_smoothing": 0.1}, 0.1), ({"size_smoothing": 1.0}, 1.0),
+                          ({"box_smoothing_frames": 5}, 0.2)],
+                         ids=["exponential 0.1", "exponential 1: last detection",
+                              "window of 5 detections"])
+def test_written_size_smoothing(options, fraction):
+    tracker, frame = _clean_run(STTConfig(**options))
+    before = tracker._boxes(np.arange(len(tracker.life)))[:, 3:6]
+    det = _with(frame.detections, 0.9)
+    grown = dataclasses.replace(det, boxes=det.boxes * np.array([1, 1, 1, 1.5, 1.5, 1.5, 1]))
+    tracker.step(dataclasses.replace(frame, detections=grown))
+    assert (tracker.life.misses == 0).all() and len(tracker.life) == len(before)
+    after = tracker._boxes(np.arange(len(tracker.life)))[:, 3:6]
+    np.testing.assert_allclose(after - before, fraction * 0.5 * before, rtol=0.05, atol=1e-3)

@@ -86,6 +86,10 @@ class STTConfig(FrozenConfig):
         birth_suppress_prob: an unmatched detection that some track's TDI gave at least this
             association probability (it lost in the assignment: a duplicate box of a tracked
             object) starts no track (0: off).
+        size_smoothing: 0 (default): the written size is averaged like z (last
+            ``box_smoothing_frames`` detections); in (0, 1]: an exponential average of the
+            detections' sizes over the track's whole life, this the weight of the newest (as the
+            KF's ``smooth_size``).
         birth_min_dist_m: an unmatched detection closer than this (centre distance, same type) to
             a detection matched this frame starts no track (0: off).
     """
@@ -105,6 +109,7 @@ class STTConfig(FrozenConfig):
     score_mode: str = "detection"
     birth_suppress_prob: float = 0.0
     birth_min_dist_m: float = 0.0
+    size_smoothing: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:
@@ -113,6 +118,8 @@ class STTConfig(FrozenConfig):
             raise ValueError("need 0 <= min_score <= high_score <= 1")
         if self.score_mode not in SCORE_MODES:
             raise ValueError(f"score_mode must be one of {', '.join(SCORE_MODES)}")
+        if not 0.0 <= self.size_smoothing <= 1.0:
+            raise ValueError("size_smoothing must be in [0, 1]")
         if not 0.0 <= self.birth_suppress_prob <= 1.0 or self.birth_min_dist_m < 0:
             raise ValueError("birth_suppress_prob must be in [0, 1] and birth_min_dist_m >= 0")
         if self.context_radius_m < 0 or self.threads < 0 or self.box_smoothing_frames < 1:
@@ -174,6 +181,7 @@ class STTTracker:
         self.hist_app = np.zeros((0, t, f), np.float32)
         self.hist_time = np.zeros((0, t))
         self.hist_valid = np.zeros((0, t), bool)
+        self.size = np.zeros((0, 3))
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
         self.query = torch.zeros(0, self.model.config.d_model)  # type: ignore[attr-defined]
@@ -264,7 +272,7 @@ class STTTracker:
         return np.flatnonzero(free)
 
     def _keep(self, mask: np.ndarray) -> None:
-        for name in ("hist_rec", "hist_app", "hist_time", "hist_valid"):
+        for name in ("hist_rec", "hist_app", "hist_time", "hist_valid", "size"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
@@ -307,6 +315,8 @@ class STTTracker:
         boxes = np.empty((len(index), 7))
         boxes[:, :2] = self.state_w[index, :2]
         boxes[:, 2:6] = (rec[..., 2:6] * valid).sum(axis=1) / n
+        if self.config.size_smoothing > 0.0:
+            boxes[:, 3:6] = self.size[index]
         theta = rec[..., 6]
         axis = 0.5 * np.arctan2((np.sin(2 * theta) * valid[..., 0]).sum(axis=1),
                                 (np.cos(2 * theta) * valid[..., 0]).sum(axis=1))
@@ -354,6 +364,8 @@ class STTTracker:
                 arr = getattr(self, name)
                 arr[ti, 1:] = arr[ti, :-1]
                 arr[ti, 0] = value
+            a = self.config.size_smoothing
+            self.size[ti] = a * rec[di, 3:6] + (1.0 - a) * self.size[ti]
         keep = self.life.compact()
         self._keep(keep)
 
@@ -372,6 +384,7 @@ class STTTracker:
             self.hist_app = np.concatenate([self.hist_app, hist_app])
             self.hist_time = np.concatenate([self.hist_time, hist_time])
             self.hist_valid = np.concatenate([self.hist_valid, hist_valid])
+            self.size = np.concatenate([self.size, rec[new, 3:6]])
 
         self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
         out = np.flatnonzero(self.life.output_mask())

@@ -71,16 +71,17 @@ STT_SEARCH_SPACE: list[tuple[str, Candidates]] = [
     ("score_mode", _grid("detection", "association")),
     ("two_stage", _grid(True, False)),
     ("high_score", _grid(0.4, 0.5, 0.6, 0.7)),
-    ("min_score", _grid(0.05, 0.1, 0.2, 0.3)),
+    ("min_score", _grid(0.05, 0.1, 0.2, 0.3, 0.4)),
     ("lifecycle.birth_score", _grid(0.5, 0.6, 0.7, 0.8)),
-    ("assoc_threshold", _grid(0.1, 0.2, 0.3, 0.5)),
+    ("assoc_threshold", _grid(0.05, 0.1, 0.2, 0.3, 0.5)),
     ("birth_suppress_prob", _grid(0.0, 0.2, 0.5)),
     ("birth_min_dist_m", _grid(0.0, 1.0, 2.0)),
     ("lifecycle.min_hits", _grid(1, 2, 3)),
-    ("lifecycle.max_age", _grid(4, 8, 12, 20)),
-    ("lifecycle.max_coast_output", _grid(0, 1, 2, 4)),
+    ("lifecycle.max_age", _grid(4, 8, 12, 20, 30)),
+    ("lifecycle.max_coast_output", _grid(0, 1, 2, 4, 6)),
     ("lifecycle.score_decay", _grid(0.3, 0.5, 0.8)),
-    ("box_smoothing_frames", _grid(1, 3, 5, 8)),
+    ("box_smoothing_frames", _grid(1, 3, 5, 8, 10)),
+    ("size_smoothing", _grid(0.0, 0.05, 0.1, 0.2, 0.4)),
 ]
 """The ``stt`` tracker's association and life-cycle settings (the model is not touched)."""
 

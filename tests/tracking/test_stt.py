@@ -193,12 +193,13 @@ def _with(detections, scores=None, extra=None):
                          ids=["two stages: low dets never start tracks", "one stage"])
 def test_two_stage_low_score_updates_but_never_births(two_stage, born):
     life = STTConfig().lifecycle.replace(birth_score=0.2, min_hits=1)
-    tracker, frame = _clean_run(STTConfig(lifecycle=life, two_stage=two_stage, high_score=0.5))
+    tracker, frame = _clean_run(STTConfig(lifecycle=life, two_stage=two_stage, high_score=0.5,
+                                          min_score=0.1, birth_suppress_prob=0.0))
     ids = set(tracker.life.id_str)
     det = frame.detections
     far = det.take(np.array([0]))
     far = dataclasses.replace(far, boxes=far.boxes + np.array([30.0, 30.0, 0, 0, 0, 0, 0]))
-    out = tracker.step(dataclasses.replace(frame, detections=_with(det, 0.3, _with(far, 0.3))))
+    out = tracker.step(dataclasses.replace(frame, detections=_with(det, 0.35, _with(far, 0.35))))
     assert (tracker.life.misses[:len(ids)] == 0).all()  # every track took its low-score detection
     assert set(out.object_ids) >= ids
     assert len(tracker.life) == len(ids) + born
@@ -222,7 +223,8 @@ def test_association_score_mode():
                          ids=["no suppression: duplicates start tracks", "min distance",
                               "lost TDI match"])
 def test_duplicates_do_not_start_tracks(options, max_born):
-    tracker, frame = _clean_run(STTConfig(**options))
+    off = {"birth_suppress_prob": 0.0, "birth_min_dist_m": 0.0}
+    tracker, frame = _clean_run(STTConfig(**{**off, **options}))
     m = len(tracker.life)
     det = _with(frame.detections, 0.9)
     dup = dataclasses.replace(det, boxes=det.boxes + np.array([0.3, 0.2, 0, 0, 0, 0, 0]))
@@ -248,7 +250,7 @@ def test_bad_association_options(options):
 @needs_shipped
 @pytest.mark.parametrize(("options", "fraction"),
                          [({"size_smoothing": 0.1}, 0.1), ({"size_smoothing": 1.0}, 1.0),
-                          ({"box_smoothing_frames": 5}, 0.2)],
+                          ({"box_smoothing_frames": 5, "size_smoothing": 0.0}, 0.2)],
                          ids=["exponential 0.1", "exponential 1: last detection",
                               "window of 5 detections"])
 def test_written_size_smoothing(options, fraction):
@@ -260,3 +262,12 @@ def test_written_size_smoothing(options, fraction):
     assert (tracker.life.misses == 0).all() and len(tracker.life) == len(before)
     after = tracker._boxes(np.arange(len(tracker.life)))[:, 3:6]
     np.testing.assert_allclose(after - before, fraction * 0.5 * before, rtol=0.05, atol=1e-3)
+
+
+def test_defaults_are_the_dev_tuned_settings():
+    c = STTConfig()
+    got = (c.assoc_threshold, c.min_score, c.box_smoothing_frames, c.score_mode,
+           c.birth_suppress_prob, c.size_smoothing, c.two_stage, c.lifecycle.birth_score,
+           c.lifecycle.min_hits, c.lifecycle.max_age, c.lifecycle.max_coast_output,
+           c.lifecycle.score_decay)
+    assert got == (0.1, 0.2, 10, "association", 0.2, 0.2, False, 0.7, 2, 20, 4, 0.5)

@@ -80,13 +80,13 @@ class STTConfig(FrozenConfig):
             ``min_score`` (births still need ``lifecycle.birth_score``).
         high_score: the first stage's lowest detection score (with ``two_stage``).
         score_mode: the written track score (what the evaluator's cutoff sweep ranks):
-            ``"detection"`` the matched detection's score; ``"association"`` the TDI association
+            ``"detection"`` the matched detection's score; ``"association"`` (default) the TDI association
             probability times the detection's score (a new track: its detection's score). Either
             is multiplied by ``lifecycle.score_decay`` per coasted frame.
         birth_suppress_prob: an unmatched detection that some track's TDI gave at least this
             association probability (it lost in the assignment: a duplicate box of a tracked
             object) starts no track (0: off).
-        size_smoothing: 0 (default): the written size is averaged like z (last
+        size_smoothing: 0: the written size is averaged like z (last
             ``box_smoothing_frames`` detections); in (0, 1]: an exponential average of the
             detections' sizes over the track's whole life, this the weight of the newest (as the
             KF's ``smooth_size``).
@@ -94,22 +94,25 @@ class STTConfig(FrozenConfig):
             a detection matched this frame starts no track (0: off).
     """
 
-    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.7, min_hits=2, max_age=12,
-                                                 max_coast_output=2, score_decay=0.5)
-    assoc_threshold: float = 0.3
-    min_score: float = 0.1
+    # Defaults: `sttrack tune --tracker stt` on the dev split (seed 2000, 8 segments x 200 frames,
+    # shipped checkpoint; objective 0.6417 -> 0.6553), min_score from a strong + weak dev run
+    # (seeds 2000 + 2001); see docs/stt.md "Tuning the tracker settings".
+    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.7, min_hits=2, max_age=20,
+                                                 max_coast_output=4, score_decay=0.5)
+    assoc_threshold: float = 0.1
+    min_score: float = 0.2
     context_radius_m: float = 0.0
     new_track_zero_motion: bool = False
     use_appearance: bool = True
-    box_smoothing_frames: int = 5
+    box_smoothing_frames: int = 10
     align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
     two_stage: bool = False
     high_score: float = 0.5
-    score_mode: str = "detection"
-    birth_suppress_prob: float = 0.0
+    score_mode: str = "association"
+    birth_suppress_prob: float = 0.2
     birth_min_dist_m: float = 0.0
-    size_smoothing: float = 0.0
+    size_smoothing: float = 0.2
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:

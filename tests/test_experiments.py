@@ -261,6 +261,23 @@ def test_cli_flags_override_the_config_file(tmp_path, capsys):
     assert "train-weak --scenes 4 --frames 200 --seed 1000 --detector weak" in script
 
 
+def test_sigterm_removes_the_staging_folder(tmp_path):
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "sttrack.cli", "experiment", "table1", "--out",
+                             str(tmp_path / "o"), "--val-scenes", "50", "--workers", "1"],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".o.*")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert list(tmp_path.glob(".o.*")), "the run never started"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "sttrack: aborted"
+    assert not list(tmp_path.glob(".o.*")) and not (tmp_path / "o").exists()
+
+
 def test_cli_rejects_evaluation_seed_outside_range(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "sttrack.cli", "experiment", "table1", "--out",
                            str(tmp_path / "o"), "--seed", "1500"], capture_output=True, text=True)

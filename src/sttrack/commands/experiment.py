@@ -7,6 +7,7 @@ flags given on the command line.
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,10 @@ import click
 from sttrack.experiments import ExperimentConfig
 
 _DEFAULTS = ExperimentConfig()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _d(name: str) -> str:
@@ -95,9 +100,14 @@ def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, rep
     if dry_run:
         click.echo(commands_script(plan(tables, config), config, out), nl=False)
         return
-    result = run_experiment(tables, out, config, replace_previous_run=replace,
-                            argv=["sttrack", "experiment", *sys.argv[2:]]
-                            if len(sys.argv) > 1 and sys.argv[1] == "experiment" else None)
+    # SIGTERM (a job scheduler's stop) unwinds like Ctrl-C, so the staging folder is removed.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        result = run_experiment(tables, out, config, replace_previous_run=replace,
+                                argv=["sttrack", "experiment", *sys.argv[2:]]
+                                if len(sys.argv) > 1 and sys.argv[1] == "experiment" else None)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     for name, title in (("table1", "Table I: association (LEVEL_2, %)"),
                         ("table2", "Table II: state accuracy (MOTP_S)"),
                         ("table3", "Table III: ablations (LEVEL_2, %)")):

@@ -5,7 +5,9 @@ from __future__ import annotations
 import dataclasses
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -62,6 +64,8 @@ def tune(data: Path, out: Path, tracker_name: str, checkpoint: Path | None,
         raise InputError("tuning needs labels (no labels/ sub-folder)", path=data)
     names = names[:max_segments] if max_segments else names
     key_list = [k.strip() for k in keys.split(",") if k.strip()] if keys else None
+    start: Any
+    make_tracker: Callable[[Any], Any]
     if tracker_name == "stt":
         from sttrack.tracking.stt import STTTracker
 
@@ -69,7 +73,7 @@ def tune(data: Path, out: Path, tracker_name: str, checkpoint: Path | None,
         start = base.config
         model, radius = base.model, base.radius
 
-        def make_tracker(config):  # type: ignore[no-untyped-def]
+        def make_tracker(config: Any) -> Any:
             return STTTracker(model, config, context_radius_m=radius)
     else:
         where = str(start_path or packaged_config_path())

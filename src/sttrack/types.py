@@ -92,10 +92,10 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
             return None
         return _coerce(value, args[0], where) if len(args) == 1 else value
     if origin is tuple and isinstance(value, list):
-        args = typing.get_args(annotation)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], where) for v in value)
-        return tuple(_coerce(v, a, where) for v, a in zip(value, args, strict=False))
+        items = typing.get_args(annotation)
+        if len(items) == 2 and items[1] is Ellipsis:
+            return tuple(_coerce(v, items[0], where) for v in value)
+        return tuple(_coerce(v, a, where) for v, a in zip(value, items, strict=False))
     if origin is dict and isinstance(value, dict):
         _, vt = typing.get_args(annotation)
         return {k: _coerce(v, vt, f"{where}.{k}") for k, v in value.items()}

@@ -18,6 +18,7 @@ import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -73,11 +74,12 @@ class BoxTable:
         """(R,) bool: whether each row has an appearance embedding."""
         if self.features is None or self.features.shape[1] == 0:
             return np.zeros(len(self), dtype=bool)
-        return ~np.isnan(self.features).any(axis=1)
+        valid = np.asarray(~np.isnan(self.features).any(axis=1))
+        return valid
 
     def take(self, index: np.ndarray | slice) -> BoxTable:
         """Returns the rows selected by an index array, boolean mask or slice."""
-        changes = {}
+        changes: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name == "extra":
@@ -468,7 +470,7 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
         for c in BOX_COLUMNS:
             _column(table, c, pa.float64(), path)
     sizes = boxes[:, 3:6]
-    bad = (sizes <= 0).any(axis=1)
+    bad = np.asarray((sizes <= 0).any(axis=1))
     if bad.any():
         r = _first_row(bad)
         c = BOX_COLUMNS[3 + int(np.argmax(sizes[r] <= 0))]
@@ -507,7 +509,8 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
     if kind is TableKind.LABELS:
         pts = _column(table, "num_lidar_points", pa.int32(), path)
         _no_nulls(pts, "num_lidar_points", path)
-        kwargs["num_lidar_points"] = pts.to_numpy().astype(np.int32)
+        points = pts.to_numpy().astype(np.int32)
+        kwargs["num_lidar_points"] = points
         diff = _column(table, "difficulty", pa.int8(), path)
         _no_nulls(diff, "difficulty", path)
         d = diff.to_numpy().astype(np.int8)
@@ -516,9 +519,10 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
             raise InputError(f"difficulty {d[bad][0]} not in 0, 1, 2", path=path,
                              column="difficulty", row=_first_row(bad))
         kwargs["difficulty"] = d
-        if (kwargs["num_lidar_points"] < 0).any():  # type: ignore[operator]
+        negative: np.ndarray = points < 0
+        if negative.any():
             raise InputError("negative point count", path=path, column="num_lidar_points",
-                             row=_first_row(kwargs["num_lidar_points"] < 0))  # type: ignore[operator]
+                             row=_first_row(negative))
     extra = {}
     for name in table.column_names:
         if name.startswith(SIM_PREFIX):

@@ -111,6 +111,9 @@ class STTModel(nn.Module):
         config: the network size.
     """
 
+    freqs: torch.Tensor
+    state_scale: torch.Tensor
+
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         self.config = config

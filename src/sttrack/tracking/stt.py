@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 from importlib import resources
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -39,11 +40,12 @@ from sttrack.errors import InputError
 from sttrack.geometry.transforms import pose_yaw
 from sttrack.model.checkpoint import load_model
 from sttrack.model.features import WORLD_DIM, detection_features, states_to_world, world_records
+from sttrack.model.modules import STTModel
 from sttrack.tracking.association import assign
 from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
 from sttrack.tracking.kalman import flip_towards
 from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
-from sttrack.types import FrozenConfig, ObjectType
+from sttrack.types import FloatArray, FrozenConfig, ObjectType
 
 DEFAULT_CHECKPOINT = "stt_default.pt"
 SCORE_MODES = ("detection", "association")
@@ -140,13 +142,13 @@ class STTTracker:
 
     name = "stt"
 
-    def __init__(self, model: torch.nn.Module, config: STTConfig | None = None,
+    def __init__(self, model: STTModel, config: STTConfig | None = None,
                  context_radius_m: float = 6.0) -> None:
         self.config = config or STTConfig()
         if self.config.threads:
             torch.set_num_threads(self.config.threads)
         self.model = model.eval()
-        mc = model.config  # type: ignore[attr-defined]
+        mc = model.config
         self.track_length = int(mc.track_length)
         self.context_size = int(mc.context_size)
         self.appearance_dim = int(mc.appearance_dim)
@@ -187,7 +189,7 @@ class STTTracker:
         self.size = np.zeros((0, 3))
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
-        self.query = torch.zeros(0, self.model.config.d_model)  # type: ignore[attr-defined]
+        self.query = torch.zeros(0, self.model.config.d_model)
         self.yaw_ref = 0.0
         self.tau_s = 0.0
         self.first_micros: int | None = None
@@ -222,10 +224,10 @@ class STTTracker:
         nearest = np.argsort(np.where(ok, dist[active], np.inf), axis=1, kind="stable")[:, :k]
         valid = np.take_along_axis(ok, nearest, axis=1)
         feats = detection_features(rec[nearest], app[nearest], np.full(nearest.shape, dt),
-                                   self.origin[active, None, :], self.yaw_ref)
+                                   self.origin[active, None, :], cast(FloatArray, self.yaw_ref))
         feats[~valid] = 0.0
         with torch.inference_mode():
-            logits, _ = self.model.interact(self.query[active], torch.from_numpy(feats),  # type: ignore[operator]
+            logits, _ = self.model.interact(self.query[active], torch.from_numpy(feats),
                                             torch.from_numpy(valid))
             prob = torch.sigmoid(logits).numpy().astype(np.float64)
         full = np.zeros((m, n))
@@ -292,14 +294,14 @@ class STTTracker:
         self.origin = self.hist_rec[:, 0, :3].copy()
         dt = np.where(valid, self.hist_time[:, :t_eff] - t_now, 0.0)
         feats = detection_features(self.hist_rec[:, :t_eff], self.hist_app[:, :t_eff], dt,
-                                   self.origin[:, None, :], yaw_ref)
+                                   self.origin[:, None, :], cast(FloatArray, yaw_ref))
         feats[~valid] = 0.0
         with torch.inference_mode():
-            q = self.model.track_queries(torch.from_numpy(feats), torch.from_numpy(valid),  # type: ignore[operator]
+            q = self.model.track_queries(torch.from_numpy(feats), torch.from_numpy(valid),
                                          torch.from_numpy(dt.astype(np.float32)))
-            state_ref = self.model.decode_state(q).numpy().astype(np.float64)  # type: ignore[operator]
+            state_ref = self.model.decode_state(q).numpy().astype(np.float64)
         self.query = q
-        self.state_w = states_to_world(state_ref, self.origin, yaw_ref)
+        self.state_w = states_to_world(state_ref, self.origin, cast(FloatArray, yaw_ref))
         if self.config.new_track_zero_motion:
             new = self.life.hits == 1
             self.state_w[new, :2] = self.origin[new, :2]

@@ -210,6 +210,7 @@ def match_detections(segment: Segment, config: SampleConfig) -> np.ndarray:
         if len(li) == 0 or len(di) == 0:
             continue
         lbox, dbox = labels.boxes[li], det.boxes[di]
+        gate: np.ndarray | float
         if config.matcher == "center":
             cost = np.hypot(lbox[:, None, 0] - dbox[None, :, 0], lbox[:, None, 1] - dbox[None, :, 1])
             gate = gates[labels.types[li].astype(np.int64)][:, None]
@@ -256,6 +257,7 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     gt_state = np.concatenate([lab_boxes_w[:, :2], lab_speed_w, lab_accel_w], axis=1)
     det_of_label = match_detections(segment, config)
 
+    assert labels.object_ids is not None
     ids, track_of_label = np.unique(labels.object_ids.astype(str), return_inverse=True)
     n_tracks = len(ids)
     grid_label = np.full((n_tracks, n_frames), -1, np.int64)
@@ -263,7 +265,7 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     grid_det = np.full((n_tracks, n_frames), -1, np.int64)
     grid_det[track_of_label, lab_frame] = det_of_label
     has = grid_det >= 0
-    count_before = np.cumsum(has, axis=1) - has  # associated frames in [0, f)
+    count_before: np.ndarray = np.cumsum(has, axis=1) - has  # associated frames in [0, f)
     flat_track, flat_frame = np.nonzero(has)  # sorted by track, then frame
     flat_det = grid_det[flat_track, flat_frame]
     start = np.searchsorted(flat_track, np.arange(n_tracks))
@@ -271,7 +273,7 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     m, t = np.nonzero(grid_label >= 0)
     keep = (t >= 1) & (t % config.frame_stride == 0)
     m, t = m[keep], t[keep]
-    n_before = count_before[m, t]
+    n_before: np.ndarray = count_before[m, t]
     m, t, n_before = m[n_before > 0], t[n_before > 0], n_before[n_before > 0]
     latest = start[m] + n_before - 1
     keep = (t - 1 - flat_frame[latest]) <= config.max_gap_frames

@@ -81,6 +81,18 @@ class Difficulty(enum.IntEnum):
 C = TypeVar("C", bound="FrozenConfig")
 
 
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Reads a TOML file; a missing or malformed file is an :class:`InputError` naming it."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError("config file not found", path=path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML: {exc}", path=path) from None
+
+
 def _coerce(value: Any, annotation: Any, where: str) -> Any:
     """Converts a TOML value to the dataclass field's annotated type (tuples, enums, nested)."""
     origin = typing.get_origin(annotation)
@@ -142,14 +154,7 @@ class FrozenConfig:
     @classmethod
     def from_toml(cls: type[C], path: str | Path, section: str | None = None) -> C:
         """Loads the config from a TOML file, optionally from one ``[section]`` of it."""
-        path = Path(path)
-        try:
-            with path.open("rb") as f:
-                data = tomllib.load(f)
-        except FileNotFoundError:
-            raise InputError("config file not found", path=path) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"not valid TOML: {exc}", path=path) from None
+        data = load_toml(path)
         if section is not None:
             data = data.get(section, {})
         return cls.from_dict(data, where=str(path))

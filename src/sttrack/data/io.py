@@ -346,7 +346,8 @@ def _first_row(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
-def _column(table: pa.Table, name: str, expected: pa.DataType, path: Path) -> pa.ChunkedArray:
+def column_as(table: pa.Table, name: str, expected: pa.DataType, path: Path) -> pa.ChunkedArray:
+    """One column of a table, safely cast to ``expected``; names file and column when it cannot be."""
     if name not in table.column_names:
         raise InputError("missing column", path=path, column=name)
     col = table.column(name)
@@ -366,7 +367,7 @@ def _no_nulls(col: pa.ChunkedArray, name: str, path: Path) -> None:
 
 
 def _float_column(table: pa.Table, name: str, path: Path, nullable: bool) -> np.ndarray:
-    col = _column(table, name, pa.float64(), path)
+    col = column_as(table, name, pa.float64(), path)
     if not nullable:
         _no_nulls(col, name, path)
     values = pc.fill_null(col, np.nan).to_numpy() if col.null_count else col.to_numpy()
@@ -391,7 +392,7 @@ def _read_parquet(path: Path) -> pa.Table:
 
 
 def _check_segment(table: pa.Table, path: Path, segment: str | None) -> str:
-    col = _column(table, "segment", pa.string(), path)
+    col = column_as(table, "segment", pa.string(), path)
     _no_nulls(col, "segment", path)
     name = segment if segment is not None else path.stem
     if len(col):
@@ -404,7 +405,7 @@ def _check_segment(table: pa.Table, path: Path, segment: str | None) -> str:
 
 
 def _timestamps(table: pa.Table, path: Path, strict: bool) -> np.ndarray:
-    col = _column(table, "timestamp_micros", pa.int64(), path)
+    col = column_as(table, "timestamp_micros", pa.int64(), path)
     _no_nulls(col, "timestamp_micros", path)
     ts = col.to_numpy()
     step = np.diff(ts)
@@ -426,7 +427,7 @@ def read_poses(path: str | Path, segment: str | None = None) -> tuple[str, np.nd
     table = _read_parquet(path)
     name = _check_segment(table, path, segment)
     ts = _timestamps(table, path, strict=True)
-    col = _column(table, "world_from_vehicle", pa.list_(pa.float64(), 16), path)
+    col = column_as(table, "world_from_vehicle", pa.list_(pa.float64(), 16), path)
     _no_nulls(col, "world_from_vehicle", path)
     flat = pc.list_flatten(col).to_numpy(zero_copy_only=False)
     if len(flat) != 16 * len(ts):
@@ -468,7 +469,7 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
                      ) if n else np.zeros((0, 7))
     if n == 0:
         for c in BOX_COLUMNS:
-            _column(table, c, pa.float64(), path)
+            column_as(table, c, pa.float64(), path)
     sizes = boxes[:, 3:6]
     bad = np.asarray((sizes <= 0).any(axis=1))
     if bad.any():
@@ -477,7 +478,7 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
         raise InputError(f"non-positive size {boxes[r, BOX_COLUMNS.index(c)]}", path=path,
                          column=c, row=r)
     boxes[:, 6] = wrap_angle(boxes[:, 6])
-    type_col = _column(table, "type", pa.int8(), path)
+    type_col = column_as(table, "type", pa.int8(), path)
     _no_nulls(type_col, "type", path)
     types = type_col.to_numpy().astype(np.int8)
     bad = ~np.isin(types, _VALID_TYPES)
@@ -489,14 +490,14 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
               for c in ("speed_x", "speed_y", "accel_x", "accel_y")]
     kwargs: dict[str, object] = {}
     if kind in (TableKind.LABELS, TableKind.TRACKS):
-        id_col = _column(table, "object_id", pa.string(), path)
+        id_col = column_as(table, "object_id", pa.string(), path)
         _no_nulls(id_col, "object_id", path)
         ids = np.asarray(id_col.to_numpy(zero_copy_only=False), dtype=object)
         if kind is TableKind.LABELS:
             _check_unique_ids(ts, ids, path)
         kwargs["object_ids"] = ids
     if kind in (TableKind.DETECTIONS, TableKind.TRACKS):
-        score_col = _column(table, "score", pa.float32(), path)
+        score_col = column_as(table, "score", pa.float32(), path)
         _no_nulls(score_col, "score", path)
         scores = score_col.to_numpy().astype(np.float32)
         bad = ~((scores >= 0) & (scores <= 1))
@@ -507,11 +508,11 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
     if kind is TableKind.DETECTIONS:
         kwargs["features"] = _read_features(table, path)
     if kind is TableKind.LABELS:
-        pts = _column(table, "num_lidar_points", pa.int32(), path)
+        pts = column_as(table, "num_lidar_points", pa.int32(), path)
         _no_nulls(pts, "num_lidar_points", path)
         points = pts.to_numpy().astype(np.int32)
         kwargs["num_lidar_points"] = points
-        diff = _column(table, "difficulty", pa.int8(), path)
+        diff = column_as(table, "difficulty", pa.int8(), path)
         _no_nulls(diff, "difficulty", path)
         d = diff.to_numpy().astype(np.int8)
         bad = ~np.isin(d, [0, 1, 2])

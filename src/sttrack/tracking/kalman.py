@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import sys
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -45,18 +44,13 @@ from typing import Any
 import numba
 import numpy as np
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib  # type: ignore[no-redef]
-
 from sttrack.data.io import BoxTable, Frame
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import wrap_angle
 from sttrack.tracking.association import assign, giou_cost, mahalanobis_cost
 from sttrack.tracking.base import WorldDetections, check_frame_order, detections_in_world, tracks_table
 from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
-from sttrack.types import FloatArray, FrozenConfig, ObjectType
+from sttrack.types import FloatArray, FrozenConfig, ObjectType, load_toml
 
 
 class MotionModel(enum.Enum):
@@ -169,13 +163,7 @@ def load_section(path: Path | None, section: str) -> dict[str, Any]:
         The table as a dict.
     """
     path = packaged_config_path() if path is None else Path(path)
-    try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise InputError("config file not found", path=path) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"not valid TOML: {exc}", path=path) from None
+    data = load_toml(path)
     if section in data and isinstance(data[section], dict):
         return data[section]  # type: ignore[no-any-return]
     others = {"kf", "state-head", "stt"} & set(data)

@@ -20,7 +20,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from sttrack.data.io import BoxTable
+from sttrack.data.io import BoxTable, column_as
 from sttrack.data.schema import TableKind
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import wrap_angle
@@ -82,18 +82,8 @@ def _read(path: Path, columns: tuple[str, ...]) -> pa.Table:
         raise InputError(f"not a readable Parquet file ({msg})", path=path) from None
 
 
-def _cast(table: pa.Table, name: str, target: pa.DataType, path: Path) -> pa.ChunkedArray:
-    col = table.column(name)
-    if col.type == target:
-        return col
-    try:
-        return col.cast(target, safe=True)
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
-        raise InputError(f"has type {col.type}, expected {target}", path=path, column=name) from None
-
-
 def _required(table: pa.Table, name: str, target: pa.DataType, path: Path) -> np.ndarray:
-    col = _cast(table, name, target, path)
+    col = column_as(table, name, target, path)
     if col.null_count:
         raise InputError("null value", path=path, column=name,
                          row=_first(col.is_null().to_numpy(zero_copy_only=False)))
@@ -105,7 +95,7 @@ def _float(table: pa.Table, name: str, path: Path, nullable: bool) -> np.ndarray
         values = _required(table, name, pa.float64(), path).astype(np.float64)
         bad = ~np.isfinite(values)
     else:
-        col = _cast(table, name, pa.float64(), path)
+        col = column_as(table, name, pa.float64(), path)
         values = np.asarray(pc.fill_null(col, np.nan).to_numpy(), np.float64)
         bad = np.isinf(values)
     if (r := _first(bad)) is not None:
@@ -236,7 +226,7 @@ def read_lidar_box(paths: list[Path], segment: str, frame_ts: np.ndarray) -> Box
                           axis=1).reshape(n, 4)
         types = _required(table, LIDAR_BOX_TYPE, pa.int64(), path).astype(np.int64)
         points = _required(table, LIDAR_BOX_POINTS, pa.int64(), path).astype(np.int64)
-        diff_col = _cast(table, LIDAR_BOX_DIFFICULTY, pa.int64(), path)
+        diff_col = column_as(table, LIDAR_BOX_DIFFICULTY, pa.int64(), path)
         difficulty = np.asarray(pc.fill_null(diff_col, 0).to_numpy(), np.int64)  # null: unset
 
         def fail(mask: np.ndarray, message: str, column: str, path: Path = path,

@@ -48,6 +48,12 @@ def _resort(order: np.ndarray, keys: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, inline="always")
+def _offset_along(dx_world: float, dy_world: float, cos_h: float, sin_h: float) -> tuple[float, float]:
+    """A world-frame offset expressed along a heading: (ahead, to the left)."""
+    return cos_h * dx_world + sin_h * dy_world, -sin_h * dx_world + cos_h * dy_world
+
+
+@numba.njit(cache=True, inline="always")
 def _smooth(u: float) -> tuple[float, float, float]:
     """Quintic smoothstep and its first two derivatives on [0, 1] (constant outside)."""
     if u <= 0.0:
@@ -153,10 +159,7 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                     for j in range(n):
                         if j == i:
                             continue
-                        dxw = px[j] - px[i]
-                        dyw = py[j] - py[i]
-                        dx = ci * dxw + si * dyw
-                        dy = -si * dxw + ci * dyw
+                        dx, dy = _offset_along(px[j] - px[i], py[j] - py[i], ci, si)
                         # gap acceptance: nobody beside or within 1.2 s (+5 m) behind
                         if -(5.0 + 1.2 * v[j]) < dx < 7.0 and abs(dy + d0[i]) < 2.0 and math.cos(
                                 ph[j] - ph[i]) > 0.5:
@@ -253,10 +256,7 @@ def _simulate_vehicles(p0: np.ndarray, h0: np.ndarray, len0: np.ndarray, kappa: 
                 for j in range(n):
                     if j == i:
                         continue
-                    dxw = px[j] - px[i]
-                    dyw = py[j] - py[i]
-                    dx = ci * dxw + si * dyw
-                    dy = -si * dxw + ci * dyw
+                    dx, dy = _offset_along(px[j] - px[i], py[j] - py[i], ci, si)
                     if (-(6.0 + 1.5 * v[j]) < dx < 10.0 + v[i]
                             and abs(dy - dd[i]) < 0.5 * (width[i] + width[j]) + 0.3
                             and math.cos(ph[j] - ph[i]) > 0.5):

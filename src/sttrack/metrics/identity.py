@@ -19,7 +19,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from sttrack.metrics.matching import FIXED_POINT, matching_workspace, sparse_max_matching
+from sttrack.metrics.matching import (
+    FIXED_POINT,
+    matching_workspace,
+    max_frame_sizes,
+    sparse_max_matching,
+)
 from sttrack.metrics.sequence import ClassSequence
 
 H_TP, H_FN, H_FP, H_ASS = range(4)
@@ -55,13 +60,7 @@ def _identity_kernel(gt_off, gt_code, gt_use, n_gt_codes, pr_off, pr_code, pr_us
     pr_count = np.zeros(n_pr_codes, np.int64)
     n_gt = 0
     n_pr = 0
-    max_g = 1
-    max_p = 1
-    max_e = 1
-    for f in range(n_frames):
-        max_g = max(max_g, gt_off[f + 1] - gt_off[f])
-        max_p = max(max_p, pr_off[f + 1] - pr_off[f])
-        max_e = max(max_e, edge_off[f + 1] - edge_off[f])
+    max_g, max_p, max_e = max_frame_sizes(gt_off, pr_off, edge_off, n_frames)
     row_sum = np.zeros(max_g)
     col_sum = np.zeros(max_p)
     # Pass 1: id counts, IDF1 co-occurrence and HOTA's potential matches.

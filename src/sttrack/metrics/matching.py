@@ -297,6 +297,20 @@ def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray
 
 
 @numba.njit(cache=True)
+def max_frame_sizes(gt_off: np.ndarray, pr_off: np.ndarray, edge_off: np.ndarray,
+                    n_frames: int) -> tuple[int, int, int]:
+    """Largest per-frame gt, pred and edge counts (at least 1), to size per-frame buffers."""
+    max_g = 1
+    max_p = 1
+    max_e = 1
+    for f in range(n_frames):
+        max_g = max(max_g, gt_off[f + 1] - gt_off[f])
+        max_p = max(max_p, pr_off[f + 1] - pr_off[f])
+        max_e = max(max_e, edge_off[f + 1] - edge_off[f])
+    return max_g, max_p, max_e
+
+
+@numba.njit(cache=True)
 def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin: np.ndarray,
           n_gt_codes: int,
           pr_off: np.ndarray, pr_code: np.ndarray, pr_score: np.ndarray, n_pr_codes: int,
@@ -347,13 +361,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     pr_mem = np.full((n_pr_codes, n_cut), -1, np.int64)
     gt_present = np.zeros(n_gt_codes, np.bool_)
     pr_row_of = np.full(n_pr_codes, -1, np.int64)
-    max_g = 1
-    max_p = 1
-    max_e = 1
-    for f in range(n_frames):
-        max_g = max(max_g, gt_off[f + 1] - gt_off[f])
-        max_p = max(max_p, pr_off[f + 1] - pr_off[f])
-        max_e = max(max_e, edge_off[f + 1] - edge_off[f])
+    max_g, max_p, max_e = max_frame_sizes(gt_off, pr_off, edge_off, n_frames)
     m_col = np.full(max_g, -1, np.int64)
     m_row = np.full(max_p, -1, np.int64)
     m_edge = np.full(max_g, -1, np.int64)

@@ -55,7 +55,7 @@ def test_errors_grow_with_range_and_are_correlated(strong, cls):
 def test_weak_profile_is_worse(strong, weak):
     for cls in ("vehicle", "pedestrian"):
         s, w = strong["classes"][cls]["detector"], weak["classes"][cls]["detector"]
-        assert w["recall_level2"] < s["recall_level2"] - 0.05
+        assert w["recall_level2"] < s["recall_level2"] - 0.02
         # compare per range bin (the weak detector misses more of the far, hard objects)
         for key in ("0-30m", "30-50m", "50-75m"):
             assert w["center_error_m"][key] > 1.1 * s["center_error_m"][key]

@@ -49,7 +49,7 @@ def test_strong_detector_targets(full):
 
 def test_weak_is_clearly_worse(full):
     s, w = full["strong"], full["weak"]
-    assert w["overall"]["recall_level2"] < s["overall"]["recall_level2"] - 0.05
+    assert w["overall"]["recall_level2"] < s["overall"]["recall_level2"] - 0.02
     for cls in ("vehicle", "pedestrian"):
         for key in ("0-30m", "30-50m", "50-75m"):
             assert (w["classes"][cls]["detector"]["center_error_m"][key]

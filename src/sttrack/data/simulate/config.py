@@ -56,6 +56,12 @@ class DetectorProfile(FrozenConfig):
     occlusion_bias_frac: float
     occlusion_lateral_gain: float
     occlusion_shrink_frac: float
+    partial_start_prob: F3
+    partial_points_ref: float
+    partial_mean_frames: float
+    partial_frac_sigma: F3
+    gait_amplitude_m: float
+    gait_hz_per_mps: float
     size_bias_sigma_frac: F3
     size_white_sigma_frac: F3
     heading_bias_sigma_rad: F3
@@ -94,8 +100,8 @@ class DetectorProfile(FrozenConfig):
     static_speed_mps: float
 
     def __post_init__(self) -> None:
-        probs = ("detect_p_max", "flip_start_prob", "clutter_type_probs", "ghost_type_probs",
-                 "duplicate_prob")
+        probs = ("detect_p_max", "flip_start_prob", "partial_start_prob", "clutter_type_probs",
+                 "ghost_type_probs", "duplicate_prob")
         for name in probs:
             values = getattr(self, name)
             if any(not 0.0 <= v <= 1.0 for v in values):
@@ -109,7 +115,7 @@ class DetectorProfile(FrozenConfig):
             if any(v < 0 for v in values):
                 raise ValueError(f"{f.name} must be non-negative, got {value}")
         for name in ("miss_corr_frames", "bias_corr_frames", "flip_mean_frames",
-                     "split_mean_frames", "motion_corr_frames", "error_range_scale_m",
+                     "split_mean_frames", "partial_mean_frames", "motion_corr_frames", "error_range_scale_m",
                      "detect_points_width"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive")

@@ -175,7 +175,7 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
 
     grid = ObjectGrid(boxes=boxes, speed=speed, accel=accel, labelled=labelled, points=points,
                       visibility=vis, dtheta=dtheta, cls=cls, object_ids=ids)
-    det = detect(np.random.default_rng(ss_det), grid, cfg.detector, poses, cfg.range_m)
+    det = detect(np.random.default_rng(ss_det), grid, cfg.detector, poses, cfg.range_m, cfg.dt_s)
     detections = BoxTable.from_columns(
         TableKind.DETECTIONS, timestamps[det.frame], det.boxes, det.types, speed=det.speed,
         accel=det.accel, scores=det.scores, features=det.features,

@@ -8,6 +8,12 @@ Works on the dense ``(T, A)`` grid of frames x objects of one segment. With ``g(
 - centre: ``g * (sigma_b B_t + sigma_w W_t)`` in the object frame (longitudinal x factor), ``B_t``
   a slowly drifting AR(1) bias per object, ``W_t`` white; plus, under partial occlusion, a pull
   toward the sensor (the visible faces) and toward the visible side (azimuth centroid offset);
+- partial views: Markov episodes (likelier under occlusion and with few points) in which the box
+  covers only part of the object: it shrinks along the object's length and its centre jumps
+  toward the seen end, by a fraction of the length held for the episode — the abrupt centre steps
+  that make finite-difference motion estimates fail, while the detector's own velocity does not;
+- gait: the centre of a walking pedestrian oscillates along its heading at the step frequency
+  (and sideways at half of it), as limbs move the point cloud's extent;
 - size: per-object multiplicative bias + white noise, shrunk under occlusion;
 - heading: correlated + white noise, and 180-degree flip episodes (Markov; likelier with few
   points);
@@ -161,7 +167,7 @@ def _rotate(h: np.ndarray, lon: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray
 
 
 def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
-           world_from_vehicle: np.ndarray, range_m: float) -> Detections:
+           world_from_vehicle: np.ndarray, range_m: float, dt_s: float = 0.1) -> Detections:
     """Simulates the detector on one segment.
 
     Time-correlated latents (AR(1) processes, Markov episodes) live on the dense ``(T, A)`` grid;
@@ -173,6 +179,7 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
         profile: noise levels.
         world_from_vehicle: (T, 4, 4) ego poses (ghosts are fixed in the world).
         range_m: detections beyond this range are dropped.
+        dt_s: time between frames (the gait oscillation's clock).
 
     Returns:
         The detections.
@@ -211,6 +218,7 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     split_ok_obj = (cls_obj == 0) & (grid.boxes[0, :, 3] > p.split_min_length_m)
     split_dense = episodes(rng, np.broadcast_to(np.where(split_ok_obj, p.split_start_prob, 0.0),
                                                 shape), p.split_mean_frames)
+    partial_dense, partial_frac, gait_lon, gait_lat = _partial_and_gait(rng, grid, p, dt_s)
 
     t_idx, a_idx, cls, n = t_idx[hit], a_idx[hit], cls[hit], n[hit]
     m = len(t_idx)
@@ -233,12 +241,16 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     extent = 0.5 * (np.abs(length * np.cos(heading - theta)) + np.abs(width * np.sin(heading - theta)))
     toward = p.occlusion_bias_frac * occ * extent
     side = p.occlusion_lateral_gain * r * grid.dtheta[t_idx, a_idx]
-    cx = x + ex - toward * ct - side * st
-    cy = y + ey - toward * st + side * ct
+    # partial view: the box covers the seen part (length shrunk by |f|), centred toward its end
+    cut = np.where(partial_dense[t_idx, a_idx], partial_frac[t_idx, a_idx], 0.0)
+    shift = 0.5 * cut * length + gait_lon[t_idx, a_idx]
+    gx, gy = _rotate(heading, shift, gait_lat[t_idx, a_idx])
+    cx = x + ex + gx - toward * ct - side * st
+    cy = y + ey + gy - toward * st + side * ct
 
     factor = 1.0 + size_bias[a_idx] + white[:, 2:5] * per_class(p.size_white_sigma_frac)[:, None]
     shrink = p.occlusion_shrink_frac * occ
-    det_l = np.maximum(length * factor[:, 0] * (1.0 - shrink), 0.1 * length)
+    det_l = np.maximum(length * factor[:, 0] * (1.0 - shrink) * (1.0 - np.abs(cut)), 0.1 * length)
     det_w = np.maximum(width * factor[:, 1] * (1.0 - shrink), 0.1 * width)
     det_h = np.maximum(height * factor[:, 2] * (1.0 - 0.3 * shrink), 0.1 * height)
     det_z = 0.5 * det_h + 0.03 * g * white[:, 5]
@@ -370,6 +382,33 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
         object_ids=np.concatenate(out_ids).astype(object)[order],
         source=np.concatenate(out_src)[order],
     )
+
+
+def _partial_and_gait(rng: np.random.Generator, grid: ObjectGrid, p: DetectorProfile,
+                      dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Dense (T, A) partial-view episodes, their signed length fractions, and the gait offsets.
+
+    Episodes start with ``partial_start_prob * (1 + partial_points_ref / (n + 1) + 3 occlusion)``
+    per frame; the signed fraction of the length cut away is ``partial_frac_sigma`` times a slowly
+    varying unit AR(1) (so it is nearly constant within an episode), clipped to +-0.6. Gait: a
+    walking pedestrian's centre moves by ``A sin(phase)`` along its heading and
+    ``A/2 sin(phase/2)`` across it, the phase advancing at ``gait_hz_per_mps * speed`` Hz (capped
+    at 2.2 Hz) from a random start.
+    """
+    frames, n_obj = grid.labelled.shape
+    cls_obj = grid.cls
+    n_dense = grid.points.astype(np.float64)
+    start = np.asarray(p.partial_start_prob)[cls_obj][None, :] * (
+        1.0 + p.partial_points_ref / (n_dense + 1.0) + 3.0 * (1.0 - grid.visibility))
+    partial = episodes(rng, np.clip(start, 0.0, 0.5), p.partial_mean_frames)
+    frac = np.clip(np.asarray(p.partial_frac_sigma)[cls_obj][None, :]
+                   * ar1(rng, (frames, n_obj), 30.0), -0.6, 0.6)
+    speed = np.linalg.norm(grid.speed, axis=2)
+    hz = np.minimum(p.gait_hz_per_mps * speed, 2.2)
+    phase0 = np.asarray(rng.uniform(0.0, 4.0 * np.pi, n_obj))
+    phase = phase0[None, :] + np.cumsum(2.0 * np.pi * hz * dt_s, axis=0)
+    amp = np.where(cls_obj == 1, p.gait_amplitude_m, 0.0)[None, :] * np.clip(speed / 0.5, 0.0, 1.0)
+    return partial, frac, amp * np.sin(phase), 0.5 * amp * np.sin(0.5 * phase)
 
 
 def _false_positives(rng: np.random.Generator, p: DetectorProfile, frames: int,

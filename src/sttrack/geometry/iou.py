@@ -30,8 +30,9 @@ import numpy as np
 
 from sttrack.types import FloatArray
 
-__all__ = ["bev_corners", "bev_giou", "bev_intersection", "bev_iou", "giou_3d", "hull_area_pair",
-           "intersection_area_pair", "iou_3d", "iou_3d_pair"]
+__all__ = ["bev_corners", "bev_giou", "bev_intersection", "bev_iou", "giou_3d", "hull_area_into",
+           "hull_area_pair", "intersection_area_into", "intersection_area_pair", "iou_3d",
+           "iou_3d_pair"]
 
 
 def bev_corners(boxes: FloatArray) -> FloatArray:
@@ -78,10 +79,25 @@ def intersection_area_pair(ca: np.ndarray, cb: np.ndarray) -> float:
     between two vertices strictly on opposite sides, so no division by zero can occur, and
     coincident edges (identical boxes) are handled exactly.
     """
-    px = np.empty(16)
-    py = np.empty(16)
-    qx = np.empty(16)
-    qy = np.empty(16)
+    return intersection_area_into(ca, cb, np.empty((4, 16)))
+
+
+@numba.njit(cache=True)
+def intersection_area_into(ca: np.ndarray, cb: np.ndarray, work: np.ndarray) -> float:
+    """:func:`intersection_area_pair` with caller-owned scratch, for compiled loops over pairs.
+
+    Args:
+        ca: (4, 2) counter-clockwise corners.
+        cb: (4, 2) counter-clockwise corners.
+        work: (4, 16) scratch (overwritten), so that a loop over many pairs allocates nothing.
+
+    Returns:
+        The intersection area.
+    """
+    px = work[0]
+    py = work[1]
+    qx = work[2]
+    qy = work[3]
     n = 4
     for i in range(4):
         px[i] = ca[i, 0]
@@ -117,8 +133,23 @@ def intersection_area_pair(ca: np.ndarray, cb: np.ndarray) -> float:
 @numba.njit(cache=True)
 def hull_area_pair(ca: np.ndarray, cb: np.ndarray) -> float:
     """Area of the convex hull of the 8 corners of two quadrilaterals (Andrew's monotone chain)."""
-    xs = np.empty(8)
-    ys = np.empty(8)
+    return hull_area_into(ca, cb, np.empty((4, 16)))
+
+
+@numba.njit(cache=True)
+def hull_area_into(ca: np.ndarray, cb: np.ndarray, work: np.ndarray) -> float:
+    """:func:`hull_area_pair` with caller-owned scratch, for compiled loops over pairs.
+
+    Args:
+        ca: (4, 2) corners.
+        cb: (4, 2) corners.
+        work: (4, 16) scratch (overwritten).
+
+    Returns:
+        The area of the convex hull of the 8 corners.
+    """
+    xs = work[0]
+    ys = work[1]
     for i in range(4):
         xs[i] = ca[i, 0]
         ys[i] = ca[i, 1]
@@ -135,8 +166,8 @@ def hull_area_pair(ca: np.ndarray, cb: np.ndarray) -> float:
             j -= 1
         xs[j + 1] = x
         ys[j + 1] = y
-    hx = np.empty(16)
-    hy = np.empty(16)
+    hx = work[2]
+    hy = work[3]
     k = 0
     for i in range(8):
         while k >= 2 and _cross(hx[k - 2], hy[k - 2], hx[k - 1], hy[k - 1], xs[i], ys[i]) <= 0.0:

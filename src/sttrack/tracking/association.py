@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sttrack.geometry.iou import hull_area_pair, intersection_area_pair
+from sttrack.geometry.iou import hull_area_into, intersection_area_into
 from sttrack.types import FloatArray
 
 
@@ -39,35 +39,36 @@ class Assignment:
 
 
 @numba.njit(cache=True)
-def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det_types: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _split(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, m: int, n: int
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Splits the admissible pairs into isolated ones and one Hungarian sub-problem.
+
+    Args:
+        ei: (K,) track of each admissible pair, pairs in row-major order (track, then detection).
+        ej: (K,) detection of each pair.
+        ec: (K,) cost of each pair.
+        m: number of tracks.
+        n: number of detections.
 
     Returns:
         (S,) rows and (S,) columns of the isolated pairs (sole candidate of both ends); the rows
-        (R,) and columns (C,) with candidates that are not isolated; their (R, C) cost matrix
-        with inadmissible pairs set to a constant above any sum of admissible costs; and its
-        (R, C) admissible mask.
+        (R,) and columns (C,) with candidates that are not isolated, ascending; their (R, C) cost
+        matrix with inadmissible pairs set to a constant above any sum of admissible costs; and
+        its (R, C) admissible mask.
     """
-    m, n = cost.shape
-    ok = np.zeros((m, n), np.bool_)
     row_deg = np.zeros(m, np.int64)
     col_deg = np.zeros(n, np.int64)
     row_last = np.full(m, -1, np.int64)
     total = 0.0
-    for i in range(m):
-        for j in range(n):
-            c = cost[i, j]
-            g = gate[i, j] if gate.shape[1] > 1 else gate[i, 0]
-            if track_types[i] == det_types[j] and np.isfinite(c) and c <= g:
-                ok[i, j] = True
-                row_deg[i] += 1
-                col_deg[j] += 1
-                row_last[i] = j
-                total += abs(c)
+    for k in range(len(ei)):  # row-major, so the sum (and the constant) never depends on layout
+        row_deg[ei[k]] += 1
+        col_deg[ej[k]] += 1
+        row_last[ei[k]] = ej[k]
+        total += abs(ec[k])
     single_r = np.zeros(m, np.int64)
     single_c = np.zeros(m, np.int64)
     col_single = np.zeros(n, np.bool_)
+    row_pos = np.full(m, -1, np.int64)
     s = 0
     rest_r = np.zeros(m, np.int64)
     r = 0
@@ -79,24 +80,125 @@ def _components(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray, det
             s += 1
         elif row_deg[i] > 0:
             rest_r[r] = i
+            row_pos[i] = r
             r += 1
     rest_c = np.zeros(n, np.int64)
+    col_pos = np.full(n, -1, np.int64)
     c2 = 0
     for j in range(n):
         if col_deg[j] > 0 and not col_single[j]:
             rest_c[c2] = j
+            col_pos[j] = c2
             c2 += 1
     big = 1e6 + 2.0 * total
-    sub = np.empty((r, c2))
+    sub = np.full((r, c2), big)
     sub_ok = np.zeros((r, c2), np.bool_)
-    for a in range(r):
-        for b in range(c2):
-            if ok[rest_r[a], rest_c[b]]:
-                sub[a, b] = cost[rest_r[a], rest_c[b]]
-                sub_ok[a, b] = True
-            else:
-                sub[a, b] = big
+    for k in range(len(ei)):
+        a = row_pos[ei[k]]
+        if a >= 0:  # a pair of a non-isolated track never has an isolated detection
+            sub[a, col_pos[ej[k]]] = ec[k]
+            sub_ok[a, col_pos[ej[k]]] = True
     return single_r[:s], single_c[:s], rest_r[:r], rest_c[:c2], sub, sub_ok
+
+
+@numba.njit(cache=True)
+def _admissible_dense(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray,
+                      det_types: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Admissible pairs of an (M, N) cost matrix, row-major (gate (M, N) or (M, 1))."""
+    m, n = cost.shape
+    ok = np.zeros((m, n), np.bool_)
+    k = 0
+    for i in range(m):
+        for j in range(n):
+            c = cost[i, j]
+            g = gate[i, j] if gate.shape[1] > 1 else gate[i, 0]
+            if track_types[i] == det_types[j] and np.isfinite(c) and c <= g:
+                ok[i, j] = True
+                k += 1
+    ei = np.empty(k, np.int64)
+    ej = np.empty(k, np.int64)
+    ec = np.empty(k)
+    k = 0
+    for i in range(m):
+        for j in range(n):
+            if ok[i, j]:
+                ei[k] = i
+                ej[k] = j
+                ec[k] = cost[i, j]
+                k += 1
+    return ei, ej, ec
+
+
+@numba.njit(cache=True)
+def _admissible_pairs(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, gate: np.ndarray,
+                      track_types: np.ndarray, det_types: np.ndarray, track_ok: np.ndarray,
+                      det_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate pairs that are admissible and join an allowed track and detection."""
+    keep = np.empty(len(ei), np.bool_)
+    k = 0
+    for e in range(len(ei)):
+        i = ei[e]
+        j = ej[e]
+        c = ec[e]
+        keep[e] = (track_ok[i] and det_ok[j] and track_types[i] == det_types[j]
+                   and np.isfinite(c) and c <= gate[i])
+        k += keep[e]
+    oi = np.empty(k, np.int64)
+    oj = np.empty(k, np.int64)
+    oc = np.empty(k)
+    k = 0
+    for e in range(len(ei)):
+        if keep[e]:
+            oi[k] = ei[e]
+            oj[k] = ej[e]
+            oc[k] = ec[e]
+            k += 1
+    return oi, oj, oc
+
+
+def _solve(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, m: int, n: int
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal assignment among admissible pairs (row-major); (K,) rows ascending, (K,) columns."""
+    rows, cols, rest_r, rest_c, sub, sub_ok = _split(ei, ej, ec, m, n)
+    if len(rest_r) and len(rest_c):
+        r, c = linear_sum_assignment(sub)
+        keep = sub_ok[r, c]
+        rows = np.concatenate([rows, rest_r[r[keep]]])
+        cols = np.concatenate([cols, rest_c[c[keep]]])
+        order = np.argsort(rows, kind="stable")
+        rows, cols = rows[order], cols[order]
+    return rows, cols
+
+
+def assign_pairs(
+    pairs: tuple[np.ndarray, np.ndarray, np.ndarray],
+    track_types: np.ndarray,
+    det_types: np.ndarray,
+    gate: FloatArray,
+    track_ok: np.ndarray,
+    det_ok: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`assign` on a sparse list of candidate pairs, restricted to some tracks and detections.
+
+    Gives exactly what :func:`assign` gives on the dense (M, N) matrix that is inf outside the
+    pairs, restricted to the rows ``track_ok`` and the columns ``det_ok`` (indices stay those of
+    the full problem), without building that matrix.
+
+    Args:
+        pairs: (K,) track indices, (K,) detection indices and (K,) costs of the candidate pairs,
+            in row-major order (by track, then detection), as :func:`giou_pairs` returns them.
+        track_types: (M,) object types of the tracks.
+        det_types: (N,) object types of the detections.
+        gate: (M,) maximum admissible cost of each track (inclusive).
+        track_ok: (M,) bool, the tracks that take part.
+        det_ok: (N,) bool, the detections that take part.
+
+    Returns:
+        (K,) matched track indices, ascending, and (K,) their detection indices.
+    """
+    ei, ej, ec = _admissible_pairs(pairs[0], pairs[1], pairs[2], np.asarray(gate, np.float64),
+                                   track_types, det_types, track_ok, det_ok)
+    return _solve(ei, ej, ec, len(track_types), len(det_types))
 
 
 def assign(
@@ -133,15 +235,9 @@ def assign(
             gate_mg = gate_arr  # the usual per-track gate: no (M, N) broadcast needed
         else:
             gate_mg = np.broadcast_to(gate_arr, (m, n))
-        rows, cols, rest_r, rest_c, sub, sub_ok = _components(
-            cost, gate_mg, np.asarray(track_types), np.asarray(det_types))
-        if len(rest_r) and len(rest_c):
-            r, c = linear_sum_assignment(sub)
-            keep = sub_ok[r, c]
-            rows = np.concatenate([rows, rest_r[r[keep]]])
-            cols = np.concatenate([cols, rest_c[c[keep]]])
-    order = np.argsort(rows, kind="stable")
-    rows, cols = rows[order].astype(np.int64), cols[order].astype(np.int64)
+        ei, ej, ec = _admissible_dense(cost, gate_mg, np.asarray(track_types),
+                                       np.asarray(det_types))
+        rows, cols = _solve(ei, ej, ec, m, n)
     t_free = np.ones(m, bool)
     t_free[rows] = False
     d_free = np.ones(n, bool)
@@ -154,8 +250,7 @@ def assign(
 
 
 @numba.njit(cache=True)
-def _corners(box: np.ndarray) -> np.ndarray:
-    out = np.empty((4, 2))
+def _corners_into(box: np.ndarray, out: np.ndarray) -> None:
     c = np.cos(box[6])
     s = np.sin(box[6])
     hl = 0.5 * box[3]
@@ -165,11 +260,19 @@ def _corners(box: np.ndarray) -> np.ndarray:
     for k in range(4):
         out[k, 0] = box[0] + c * lx[k] - s * ly[k]
         out[k, 1] = box[1] + s * lx[k] + c * ly[k]
+
+
+@numba.njit(cache=True)
+def _all_corners(boxes: np.ndarray) -> np.ndarray:
+    out = np.empty((boxes.shape[0], 4, 2))
+    for i in range(boxes.shape[0]):
+        _corners_into(boxes[i], out[i])
     return out
 
 
 @numba.njit(cache=True)
-def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray) -> float:
+def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray,
+            work: np.ndarray) -> float:
     top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
     bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
     inter = 0.0
@@ -177,13 +280,13 @@ def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np
     dy = a[i, 1] - b[j, 1]
     reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
     if top_i > bot_i and dx * dx + dy * dy <= reach * reach:  # else the boxes are disjoint
-        inter = intersection_area_pair(ca, cb) * (top_i - bot_i)
+        inter = intersection_area_into(ca, cb, work) * (top_i - bot_i)
     vol_a = a[i, 3] * a[i, 4] * a[i, 5]
     vol_b = b[j, 3] * b[j, 4] * b[j, 5]
     union = vol_a + vol_b - inter
     top_u = max(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
     bot_u = min(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
-    hull = max(hull_area_pair(ca, cb) * (top_u - bot_u), union)
+    hull = max(hull_area_into(ca, cb, work) * (top_u - bot_u), union)
     if union <= 0.0:
         return -1.0 if hull > 0.0 else 0.0
     return min(max(inter / union - (hull - union) / hull, -1.0), 1.0)
@@ -192,8 +295,11 @@ def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np
 @numba.njit(cache=True)
 def _giou3d_pairs(a: np.ndarray, b: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
     out = np.empty(len(ii))
+    corners_a = _all_corners(a)
+    corners_b = _all_corners(b)
+    work = np.empty((4, 16))
     for k in range(len(ii)):
-        out[k] = _giou3d(a, b, ii[k], jj[k], _corners(a[ii[k]]), _corners(b[jj[k]]))
+        out[k] = _giou3d(a, b, ii[k], jj[k], corners_a[ii[k]], corners_b[jj[k]], work)
     return out
 
 
@@ -220,11 +326,21 @@ def giou_3d_pairs(a: FloatArray, b: FloatArray, ii: np.ndarray, jj: np.ndarray) 
 
 
 @numba.njit(cache=True)
-def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
-                     max_dist: np.ndarray, giou_min: np.ndarray) -> np.ndarray:
+def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
+                max_dist: np.ndarray, giou_min: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m = a.shape[0]
     n = b.shape[0]
-    out = np.full((m, n), np.inf)
+    cap = 4 * m + 16
+    ei = np.empty(cap, np.int64)
+    ej = np.empty(cap, np.int64)
+    ec = np.empty(cap)
+    count = 0
+    row_j = np.empty(n, np.int64)
+    row_c = np.empty(n)
+    corners_b = _all_corners(b)
+    ca = np.empty((4, 2))
+    work = np.empty((4, 16))
     # Sweep over detections sorted by x: each track looks only at |dx| <= its max distance.
     order = np.argsort(b[:, 0])
     xs = b[order, 0]
@@ -234,7 +350,8 @@ def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarra
         hi = np.searchsorted(xs, a[i, 0] + d, side="right")
         if lo >= hi:
             continue
-        ca = _corners(a[i])
+        _corners_into(a[i], ca)
+        row_n = 0
         for k in range(lo, hi):
             j = order[k]
             if ta[i] != tb[j]:
@@ -259,8 +376,67 @@ def _giou_cost_dense(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarra
                 union = a[i, 3] * a[i, 4] * a[i, 5] + b[j, 3] * b[j, 4] * b[j, 5]
                 if union / hull_lb - 1.0 < giou_min[i]:
                     continue
-            out[i, j] = 1.0 - _giou3d(a, b, i, j, ca, _corners(b[j]))
+            cost = 1.0 - _giou3d(a, b, i, j, ca, corners_b[j], work)
+            # Insertion by detection index: the pairs come out row-major.
+            p = row_n
+            while p > 0 and row_j[p - 1] > j:
+                row_j[p] = row_j[p - 1]
+                row_c[p] = row_c[p - 1]
+                p -= 1
+            row_j[p] = j
+            row_c[p] = cost
+            row_n += 1
+        if count + row_n > cap:
+            cap = 2 * (count + row_n)
+            ei = _grown(ei, cap)
+            ej = _grown(ej, cap)
+            ec = _grown(ec, cap)
+        for p in range(row_n):
+            ei[count] = i
+            ej[count] = row_j[p]
+            ec[count] = row_c[p]
+            count += 1
+    return ei[:count], ej[:count], ec[:count]
+
+
+@numba.njit(cache=True)
+def _grown(values: np.ndarray, size: int) -> np.ndarray:
+    out = np.empty(size, values.dtype)
+    out[:len(values)] = values
     return out
+
+
+def giou_pairs(
+    track_boxes: FloatArray,
+    det_boxes: FloatArray,
+    track_types: np.ndarray,
+    det_types: np.ndarray,
+    max_center_dist: FloatArray,
+    giou_min: FloatArray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate pairs of :func:`giou_cost` as a sparse list (its finite entries).
+
+    Args:
+        track_boxes: (M, 7) predicted track boxes.
+        det_boxes: (N, 7) detection boxes.
+        track_types: (M,) types.
+        det_types: (N,) types.
+        max_center_dist: (M,) per-track BEV centre-distance prefilter in metres.
+        giou_min: (M,) the gate each track will apply (see :func:`giou_cost`).
+
+    Returns:
+        (K,) track indices, (K,) detection indices and (K,) costs ``1 - GIoU3D`` of the same-type
+        pairs whose centres are within the distance (less those that provably fail the gate),
+        row-major: by track, then detection.
+    """
+    m, n = len(track_boxes), len(det_boxes)
+    if m == 0 or n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    return _giou_pairs(np.ascontiguousarray(track_boxes, np.float64),
+                       np.ascontiguousarray(det_boxes, np.float64),
+                       np.asarray(track_types, np.int64), np.asarray(det_types, np.int64),
+                       np.asarray(max_center_dist, np.float64),
+                       np.full(m, -1.0) if giou_min is None else np.asarray(giou_min, np.float64))
 
 
 def giou_cost(
@@ -285,14 +461,11 @@ def giou_cost(
     Returns:
         (M, N) cost in [0, 2], inf where not a candidate.
     """
-    m, n = len(track_boxes), len(det_boxes)
-    if m == 0 or n == 0:
-        return np.full((m, n), np.inf)
-    return _giou_cost_dense(np.ascontiguousarray(track_boxes, np.float64),
-                            np.ascontiguousarray(det_boxes, np.float64),
-                            np.asarray(track_types, np.int64), np.asarray(det_types, np.int64),
-                            np.asarray(max_center_dist, np.float64),
-                            np.full(m, -1.0) if giou_min is None else np.asarray(giou_min, np.float64))
+    out = np.full((len(track_boxes), len(det_boxes)), np.inf)
+    ei, ej, ec = giou_pairs(track_boxes, det_boxes, track_types, det_types, max_center_dist,
+                            giou_min)
+    out[ei, ej] = ec
+    return out
 
 
 def mahalanobis_cost(

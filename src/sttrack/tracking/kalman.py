@@ -47,7 +47,7 @@ import numpy as np
 from sttrack.data.io import BoxTable, Frame
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import wrap_angle
-from sttrack.tracking.association import assign, giou_cost, mahalanobis_cost
+from sttrack.tracking.association import assign_pairs, giou_pairs, mahalanobis_cost
 from sttrack.tracking.base import WorldDetections, check_frame_order, detections_in_world, tracks_table
 from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
 from sttrack.types import FloatArray, FrozenConfig, ObjectType, load_toml
@@ -487,31 +487,133 @@ def _axis_update(state: np.ndarray, cov: np.ndarray, index: np.ndarray, measured
 
 
 @numba.njit(cache=True)
-def _smooth_box_inplace(z: np.ndarray, size: np.ndarray, yaw: np.ndarray, index: np.ndarray,
-                        boxes: np.ndarray, w_size: np.ndarray, w_yaw: np.ndarray) -> None:
-    """Exponential averages of z, size and flip-corrected heading of tracks ``index``.
+def _flip_delta_scalar(yaw: float, reference: float) -> float:
+    """:func:`flip_delta` of one heading (the same operations, so the same bits)."""
+    d = (yaw - reference + np.pi) % (2.0 * np.pi) - np.pi
+    if d > 0.5 * np.pi:
+        return d - np.pi
+    if d < -0.5 * np.pi:
+        return d + np.pi
+    return d
+
+
+@numba.njit(cache=True)
+def _update_tracks(state: np.ndarray, cov: np.ndarray, z: np.ndarray, size: np.ndarray,
+                   yaw: np.ndarray, ti: np.ndarray, di: np.ndarray, boxes: np.ndarray,
+                   types: np.ndarray, tables: np.ndarray, ctra: bool) -> None:
+    """In-place KF update and box smoothing of tracks ``ti`` with detections ``di``.
+
+    Builds the measurements (centre, and for CTRA the heading within 90° of the course, its
+    innovation wrapped) and per-class variances, runs :func:`_ctra_update_inplace` or
+    :func:`_axis_update`, then the exponential averages of z, size and the flip-corrected heading.
 
     Args:
+        state: (M, 6), updated in place.
+        cov: (M, 6, 6), updated in place.
         z: (M,) centre heights, updated in place.
         size: (M, 3) sizes, updated in place.
         yaw: (M,) box headings, updated in place.
-        index: (K,) updated tracks.
-        boxes: (K, 7) their detections.
-        w_size: (K,) weight of the detection in the z / size average.
-        w_yaw: (K,) weight of the detection in the heading average.
+        ti: (K,) updated tracks.
+        di: (K,) their detections.
+        boxes: (N, 7) detection boxes.
+        types: (M,) track types.
+        tables: (4, 5) per-type ``r_pos``, ``r_yaw``, ``smooth_size``, ``smooth_yaw``.
+        ctra: whether the state is CTRA's (else CA / CV).
     """
+    k = len(ti)
+    if ctra:
+        meas = np.empty((k, 3))
+        var = np.empty((k, 3))
+        for e in range(k):
+            i = ti[e]
+            j = di[e]
+            r_pos = tables[0, types[i]]
+            r_yaw = tables[1, types[i]]
+            th = state[i, 2]
+            meas[e, 0] = boxes[j, 0]
+            meas[e, 1] = boxes[j, 1]
+            meas[e, 2] = th + _flip_delta_scalar(boxes[j, 6], th)  # within 90° of the course
+            var[e, 0] = r_pos * r_pos
+            var[e, 1] = r_pos * r_pos
+            var[e, 2] = r_yaw * r_yaw
+        _ctra_update_inplace(state, cov, ti, meas, var)
+    else:
+        meas = np.empty((k, 2))
+        var2 = np.empty(k)
+        for e in range(k):
+            r_pos = tables[0, types[ti[e]]]
+            meas[e, 0] = boxes[di[e], 0]
+            meas[e, 1] = boxes[di[e], 1]
+            var2[e] = r_pos * r_pos
+        _axis_update(state, cov, ti, meas, var2)
     two_pi = 2.0 * np.pi
+    for e in range(k):
+        i = ti[e]
+        j = di[e]
+        w_size = tables[2, types[i]]
+        w_yaw = tables[3, types[i]]
+        z[i] += w_size * (boxes[j, 2] - z[i])
+        for c in range(3):
+            size[i, c] += w_size * (boxes[j, 3 + c] - size[i, c])
+        d = _flip_delta_scalar(boxes[j, 6], yaw[i])
+        yaw[i] = (yaw[i] + w_yaw * d + np.pi) % two_pi - np.pi
+
+
+@numba.njit(cache=True)
+def _align_ctra(state: np.ndarray, yaw: np.ndarray, types: np.ndarray,
+                align_speed: np.ndarray) -> None:
+    """Turns the box heading of CTRA tracks faster than ``align_speed`` to their course."""
+    for i in range(len(yaw)):
+        v = state[i, 3]  # the state holds an axis θ and the signed speed v along it
+        if abs(v) > align_speed[types[i]]:
+            course = state[i, 2] if v >= 0.0 else state[i, 2] + np.pi
+            yaw[i] = (course + _flip_delta_scalar(yaw[i], course) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True)
+def _align_to(yaw: np.ndarray, index: np.ndarray, course: np.ndarray) -> None:
+    """``yaw[index]`` turned by 180° where more than 90° from ``course``, then set to it."""
     for k in range(len(index)):
         i = index[k]
-        z[i] += w_size[k] * (boxes[k, 2] - z[i])
-        for c in range(3):
-            size[i, c] += w_size[k] * (boxes[k, 3 + c] - size[i, c])
-        d = (boxes[k, 6] - yaw[i] + np.pi) % two_pi - np.pi
-        if d > 0.5 * np.pi:  # 180° flip correction, as flip_delta
-            d -= np.pi
-        elif d < -0.5 * np.pi:
-            d += np.pi
-        yaw[i] = (yaw[i] + w_yaw[k] * d + np.pi) % two_pi - np.pi
+        yaw[i] = (course[k] + _flip_delta_scalar(yaw[i], course[k]) + np.pi) % (
+            2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True)
+def _ctra_motion(state: np.ndarray, cos_th: np.ndarray, sin_th: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 2) velocity ``v (cos θ, sin θ)`` and acceleration of CTRA states."""
+    m = state.shape[0]
+    speed = np.empty((m, 2))
+    accel = np.empty((m, 2))
+    for i in range(m):
+        v = state[i, 3]
+        om = state[i, 4]
+        a = state[i, 5]
+        c = cos_th[i]
+        s = sin_th[i]
+        speed[i, 0] = v * c
+        speed[i, 1] = v * s
+        accel[i, 0] = a * c - v * om * s
+        accel[i, 1] = a * s + v * om * c
+    return speed, accel
+
+
+@numba.njit(cache=True)
+def _track_boxes(state: np.ndarray, z: np.ndarray, size: np.ndarray, yaw: np.ndarray
+                 ) -> np.ndarray:
+    """(M, 7) boxes of the tracks."""
+    m = state.shape[0]
+    out = np.empty((m, 7))
+    for i in range(m):
+        out[i, 0] = state[i, 0]
+        out[i, 1] = state[i, 1]
+        out[i, 2] = z[i]
+        out[i, 3] = size[i, 0]
+        out[i, 4] = size[i, 1]
+        out[i, 5] = size[i, 2]
+        out[i, 6] = yaw[i]
+    return out
 
 
 def _wrap(angle_rad: FloatArray) -> FloatArray:
@@ -566,6 +668,8 @@ class KalmanTracker:
         self._lookup = {f: class_table(c, f) for f in (
             "q", "q_yaw", "r_pos", "r_yaw", "p0_vel", "p0_acc", "p0_omega", "giou_min", "max_dist",
             "mahalanobis_max", "smooth_size", "smooth_yaw", "align_speed")}
+        self._update_tables = np.stack([self._lookup[f] for f in (
+            "r_pos", "r_yaw", "smooth_size", "smooth_yaw")])  # the rows _update_tracks reads
         self.life = Lifecycle(c.lifecycle)
         self._axis_cache: tuple[float, FloatArray, FloatArray] | None = None
         self.reset()
@@ -611,15 +715,12 @@ class KalmanTracker:
     def _motion(self) -> tuple[FloatArray, FloatArray]:
         """(M, 2) world velocity and (M, 2) world acceleration of the tracks."""
         if self._ctra:
-            th, v, om, a = self.state[:, 2], self.state[:, 3], self.state[:, 4], self.state[:, 5]
-            c, s = np.cos(th), np.sin(th)
-            speed = np.stack([v * c, v * s], axis=1)
-            accel = np.stack([a * c - v * om * s, a * s + v * om * c], axis=1)
-            return speed, accel
+            th = self.state[:, 2]
+            return _ctra_motion(self.state, np.cos(th), np.sin(th))  # type: ignore[no-any-return]
         return self.state[:, 2:4], self.state[:, 4:6]
 
     def _boxes(self) -> FloatArray:
-        return np.column_stack([self._xy(), self.z, self.size, self.yaw])
+        return _track_boxes(self.state, self.z, self.size, self.yaw)  # type: ignore[no-any-return]
 
     def _innovation_cov(self) -> FloatArray:
         r = self._lookup["r_pos"][self.life.types] ** 2
@@ -627,71 +728,59 @@ class KalmanTracker:
 
     # -- association --------------------------------------------------------------------------
 
-    def _cost(self, det: WorldDetections, det_idx: np.ndarray) -> tuple[FloatArray, FloatArray]:
-        """(M, D) costs of every track against detections ``det_idx``, and (M, 1) gates."""
+    def _pairs(self, det: WorldDetections, det_idx: np.ndarray
+               ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], FloatArray]:
+        """Candidate (track, detection) pairs against detections ``det_idx``, and (M,) gates.
+
+        The pairs are row-major ``(track, column of det_idx, cost)`` lists
+        (:func:`~sttrack.tracking.association.assign_pairs`); with GIoU only the few pairs near
+        each track are ever computed, so no (M, N) matrix is built.
+        """
         types = self.life.types
         if self.config.association is AssociationMetric.GIOU:
-            cost = giou_cost(self._boxes(), det.boxes[det_idx], types, det.types[det_idx],
-                             self._lookup["max_dist"][types], self._lookup["giou_min"][types])
-            gate = (1.0 - self._lookup["giou_min"][types])[:, None]
-        else:
-            cost = mahalanobis_cost(self._innovation_cov(), self._xy(), det.boxes[det_idx, :2],
-                                    types, det.types[det_idx])
-            gate = self._lookup["mahalanobis_max"][types][:, None]
-        return cost, gate
+            pairs = giou_pairs(self._boxes(), det.boxes[det_idx], types, det.types[det_idx],
+                               self._lookup["max_dist"][types], self._lookup["giou_min"][types])
+            return pairs, 1.0 - self._lookup["giou_min"][types]
+        cost = mahalanobis_cost(self._innovation_cov(), self._xy(), det.boxes[det_idx, :2],
+                                types, det.types[det_idx])
+        ii, jj = np.nonzero(np.isfinite(cost))  # row-major
+        return (ii, jj, cost[ii, jj]), self._lookup["mahalanobis_max"][types]
 
     def _associate(self, det: WorldDetections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Two-stage association; returns matched tracks, their detections, unmatched high dets."""
         c = self.config
         usable = np.flatnonzero(det.scores >= c.low_score)
-        cost, gate = self._cost(det, usable)  # one cost matrix serves both stages
+        pairs, gate = self._pairs(det, usable)  # one list of pairs serves both stages
+        track_types, det_types = self.life.types, det.types[usable]
         is_high = det.scores[usable] >= c.high_score
-        hi_cols = np.flatnonzero(is_high)
-        high = usable[hi_cols]
-        a1 = assign(cost[:, hi_cols], self.life.types, det.types[high], gate)
-        tracks, dets = [a1.tracks], [high[a1.detections]]
-        lo_cols = np.flatnonzero(~is_high)
-        if c.two_stage and len(lo_cols) and len(a1.unmatched_tracks):
-            rest = a1.unmatched_tracks
-            low = usable[lo_cols]
-            a2 = assign(cost[np.ix_(rest, lo_cols)], self.life.types[rest], det.types[low],
-                        gate[rest])
-            tracks.append(rest[a2.tracks])
-            dets.append(low[a2.detections])
-        return (np.concatenate(tracks), np.concatenate(dets), high[a1.unmatched_detections])
+        every_track = np.ones(len(track_types), bool)
+        tracks, cols = assign_pairs(pairs, track_types, det_types, gate, every_track, is_high)
+        new = is_high.copy()
+        new[cols] = False
+        if c.two_stage and len(tracks) < len(track_types) and not is_high.all():
+            every_track[tracks] = False  # now: the tracks left by stage 1
+            t2, c2 = assign_pairs(pairs, track_types, det_types, gate, every_track, ~is_high)
+            tracks, cols = np.concatenate([tracks, t2]), np.concatenate([cols, c2])
+        return tracks, usable[cols], usable[new]
 
     # -- update -------------------------------------------------------------------------------
 
     def _update(self, ti: np.ndarray, det: WorldDetections, di: np.ndarray) -> None:
         if len(ti) == 0:
             return
-        types = self.life.types[ti]
-        boxes = det.boxes[di]
-        r_pos2 = self._lookup["r_pos"][types] ** 2
-        if self._ctra:
-            th = self.state[ti, 2]
-            meas_yaw = th + flip_delta(boxes[:, 6], th)  # within 90° of the course; innovation wrapped
-            meas = np.column_stack([boxes[:, :2], meas_yaw])
-            var = np.column_stack([r_pos2, r_pos2, self._lookup["r_yaw"][types] ** 2])
-            _ctra_update_inplace(self.state, self.cov, ti.astype(np.int64), meas, var)
-        else:
-            _axis_update(self.state, self.cov, ti.astype(np.int64),
-                         np.ascontiguousarray(boxes[:, :2]), r_pos2)
-        _smooth_box_inplace(self.z, self.size, self.yaw, ti.astype(np.int64), boxes,
-                            self._lookup["smooth_size"][types], self._lookup["smooth_yaw"][types])
+        _update_tracks(self.state, self.cov, self.z, self.size, self.yaw, ti, di, det.boxes,
+                       self.life.types, self._update_tables, self._ctra)
 
     def _align_heading(self) -> None:
-        align = self._lookup["align_speed"][self.life.types]
-        if self._ctra:  # the state holds an axis θ and the signed speed v along it
-            v = self.state[:, 3]
-            fast = np.abs(v) > align
-            course = np.where(v[fast] >= 0.0, self.state[fast, 2], self.state[fast, 2] + np.pi)
-        else:
-            vx, vy = self.state[:, 2], self.state[:, 3]
-            fast = vx * vx + vy * vy > align * align
-            course = np.arctan2(vy[fast], vx[fast])
-        if fast.any():
-            self.yaw[fast] = _wrap(course + flip_delta(self.yaw[fast], course))
+        align = self._lookup["align_speed"]
+        if self._ctra:
+            _align_ctra(self.state, self.yaw, self.life.types, align)
+            return
+        align = align[self.life.types]
+        vx, vy = self.state[:, 2], self.state[:, 3]
+        fast = np.flatnonzero(vx * vx + vy * vy > align * align)
+        if len(fast):
+            _align_to(self.yaw, fast, np.arctan2(vy[fast], vx[fast]))
 
     def _birth(self, det: WorldDetections, di: np.ndarray) -> np.ndarray:
         """Starts tracks from the unmatched detections ``di`` that pass the birth score.

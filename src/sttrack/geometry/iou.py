@@ -66,7 +66,7 @@ def _cross(ox: float, oy: float, ax: float, ay: float, bx: float, by: float) -> 
 def _polygon_area(px: np.ndarray, py: np.ndarray, n: int) -> float:
     area = 0.0
     for i in range(n):
-        j = (i + 1) % n
+        j = i + 1 if i + 1 < n else 0  # no integer division in the inner loops
         area += px[i] * py[j] - px[j] * py[i]
     return 0.5 * area
 
@@ -103,15 +103,22 @@ def intersection_area_into(ca: np.ndarray, cb: np.ndarray, work: np.ndarray) -> 
         px[i] = ca[i, 0]
         py[i] = ca[i, 1]
     for e in range(4):
+        e1 = e + 1 if e < 3 else 0
         ax = cb[e, 0]
         ay = cb[e, 1]
-        bx = cb[(e + 1) % 4, 0]
-        by = cb[(e + 1) % 4, 1]
+        bx = cb[e1, 0]
+        by = cb[e1, 1]
         m = 0
+        d_first = _cross(ax, ay, bx, by, px[0], py[0])
+        di = d_first
         for i in range(n):
-            j = (i + 1) % n
-            di = _cross(ax, ay, bx, by, px[i], py[i])
-            dj = _cross(ax, ay, bx, by, px[j], py[j])
+            # Each vertex's side is computed once (it is the next edge's start); same values.
+            if i + 1 < n:
+                j = i + 1
+                dj = _cross(ax, ay, bx, by, px[j], py[j])
+            else:
+                j = 0
+                dj = d_first
             if di >= 0.0:
                 qx[m] = px[i]
                 qy[m] = py[i]
@@ -121,12 +128,12 @@ def intersection_area_into(ca: np.ndarray, cb: np.ndarray, work: np.ndarray) -> 
                 qx[m] = px[i] + t * (px[j] - px[i])
                 qy[m] = py[i] + t * (py[j] - py[i])
                 m += 1
+            di = dj
         n = m
         if n < 3:
             return 0.0
-        for i in range(n):
-            px[i] = qx[i]
-            py[i] = qy[i]
+        px, qx = qx, px  # the clipped polygon becomes the input of the next edge
+        py, qy = qy, py
     return max(_polygon_area(px, py, n), 0.0)
 
 

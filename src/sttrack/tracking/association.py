@@ -130,10 +130,12 @@ def _admissible_dense(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarra
 
 
 @numba.njit(cache=True)
-def _admissible_pairs(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, gate: np.ndarray,
+def _split_admissible(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, gate: np.ndarray,
                       track_types: np.ndarray, det_types: np.ndarray, track_ok: np.ndarray,
-                      det_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The candidate pairs that are admissible and join an allowed track and detection."""
+                      det_ok: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                 np.ndarray]:
+    """:func:`_split` of the candidate pairs that are admissible and join allowed ends."""
     keep = np.empty(len(ei), np.bool_)
     k = 0
     for e in range(len(ei)):
@@ -153,20 +155,35 @@ def _admissible_pairs(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, gate: np.n
             oj[k] = ej[e]
             oc[k] = ec[e]
             k += 1
-    return oi, oj, oc
+    return _split(oi, oj, oc, len(track_types), len(det_types))
 
 
-def _solve(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, m: int, n: int
+@numba.njit(cache=True)
+def _merge(single_r: np.ndarray, single_c: np.ndarray, rest_r: np.ndarray, rest_c: np.ndarray,
+           r: np.ndarray, c: np.ndarray, sub_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The isolated pairs plus the admissible pairs of the Hungarian solution, by row."""
+    s = len(single_r)
+    rows = np.empty(s + len(r), np.int64)
+    cols = np.empty(s + len(r), np.int64)
+    rows[:s] = single_r
+    cols[:s] = single_c
+    k = s
+    for p in range(len(r)):
+        if sub_ok[r[p], c[p]]:  # a picked inadmissible pair is no match
+            rows[k] = rest_r[r[p]]
+            cols[k] = rest_c[c[p]]
+            k += 1
+    order = np.argsort(rows[:k])  # rows are distinct: any sort gives this order
+    return rows[:k][order], cols[:k][order]
+
+
+def _solve(split: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
            ) -> tuple[np.ndarray, np.ndarray]:
-    """Optimal assignment among admissible pairs (row-major); (K,) rows ascending, (K,) columns."""
-    rows, cols, rest_r, rest_c, sub, sub_ok = _split(ei, ej, ec, m, n)
+    """Solves a :func:`_split` problem; (K,) rows ascending and (K,) their columns."""
+    rows, cols, rest_r, rest_c, sub, sub_ok = split
     if len(rest_r) and len(rest_c):
         r, c = linear_sum_assignment(sub)
-        keep = sub_ok[r, c]
-        rows = np.concatenate([rows, rest_r[r[keep]]])
-        cols = np.concatenate([cols, rest_c[c[keep]]])
-        order = np.argsort(rows, kind="stable")
-        rows, cols = rows[order], cols[order]
+        return _merge(rows, cols, rest_r, rest_c, r, c, sub_ok)  # type: ignore[no-any-return]
     return rows, cols
 
 
@@ -196,9 +213,8 @@ def assign_pairs(
     Returns:
         (K,) matched track indices, ascending, and (K,) their detection indices.
     """
-    ei, ej, ec = _admissible_pairs(pairs[0], pairs[1], pairs[2], np.asarray(gate, np.float64),
-                                   track_types, det_types, track_ok, det_ok)
-    return _solve(ei, ej, ec, len(track_types), len(det_types))
+    return _solve(_split_admissible(pairs[0], pairs[1], pairs[2], gate, track_types, det_types,
+                                    track_ok, det_ok))
 
 
 def assign(
@@ -237,7 +253,7 @@ def assign(
             gate_mg = np.broadcast_to(gate_arr, (m, n))
         ei, ej, ec = _admissible_dense(cost, gate_mg, np.asarray(track_types),
                                        np.asarray(det_types))
-        rows, cols = _solve(ei, ej, ec, m, n)
+        rows, cols = _solve(_split(ei, ej, ec, m, n))
     t_free = np.ones(m, bool)
     t_free[rows] = False
     d_free = np.ones(n, bool)
@@ -273,13 +289,20 @@ def _all_corners(boxes: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True)
 def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray,
             work: np.ndarray) -> float:
-    top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
-    bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
-    inter = 0.0
     dx = a[i, 0] - b[j, 0]
     dy = a[i, 1] - b[j, 1]
     reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
-    if top_i > bot_i and dx * dx + dy * dy <= reach * reach:  # else the boxes are disjoint
+    return _giou3d_near(a, b, i, j, ca, cb, work, dx * dx + dy * dy <= reach * reach)
+
+
+@numba.njit(cache=True)
+def _giou3d_near(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray,
+                 work: np.ndarray, circles_meet: bool) -> float:
+    """3D GIoU of ``a[i]``, ``b[j]``; ``circles_meet``: their circumscribed circles overlap."""
+    top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
+    bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
+    inter = 0.0
+    if top_i > bot_i and circles_meet:  # else the boxes are disjoint
         inter = intersection_area_into(ca, cb, work) * (top_i - bot_i)
     vol_a = a[i, 3] * a[i, 4] * a[i, 5]
     vol_b = b[j, 3] * b[j, 4] * b[j, 5]
@@ -339,6 +362,9 @@ def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
     row_j = np.empty(n, np.int64)
     row_c = np.empty(n)
     corners_b = _all_corners(b)
+    diag_b = np.empty(n)
+    for j in range(n):
+        diag_b[j] = np.hypot(b[j, 3], b[j, 4])
     ca = np.empty((4, 2))
     work = np.empty((4, 16))
     # Sweep over detections sorted by x: each track looks only at |dx| <= its max distance.
@@ -351,6 +377,7 @@ def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
         if lo >= hi:
             continue
         _corners_into(a[i], ca)
+        diag_a = np.hypot(a[i, 3], a[i, 4])
         row_n = 0
         for k in range(lo, hi):
             j = order[k]
@@ -361,7 +388,7 @@ def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
             d2 = dx * dx + dy * dy
             if d2 > d * d:
                 continue
-            reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
+            reach = 0.5 * (diag_a + diag_b[j])
             if d2 > reach * reach or abs(a[i, 2] - b[j, 2]) >= 0.5 * (a[i, 5] + b[j, 5]):
                 # Disjoint boxes: GIoU = U / C - 1 <= 0. With a positive gate they never match;
                 # otherwise bound C from below by the hull of the two inscribed discs (a
@@ -376,7 +403,7 @@ def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
                 union = a[i, 3] * a[i, 4] * a[i, 5] + b[j, 3] * b[j, 4] * b[j, 5]
                 if union / hull_lb - 1.0 < giou_min[i]:
                     continue
-            cost = 1.0 - _giou3d(a, b, i, j, ca, corners_b[j], work)
+            cost = 1.0 - _giou3d_near(a, b, i, j, ca, corners_b[j], work, d2 <= reach * reach)
             # Insertion by detection index: the pairs come out row-major.
             p = row_n
             while p > 0 and row_j[p - 1] > j:

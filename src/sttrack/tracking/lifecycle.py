@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numba
 import numpy as np
 
 from sttrack.types import FrozenConfig
@@ -102,15 +103,9 @@ class Lifecycle:
         """
         c = self.config
         self.frame_count += 1
-        self.age += 1
-        hit = np.zeros(len(self), bool)
-        hit[matched] = True
-        self.misses = np.where(hit, 0, self.misses + 1)
-        self.hits[matched] += 1
-        self.scores[matched] = (c.score_smoothing * self.scores[matched]
-                                + (1.0 - c.score_smoothing) * det_scores)
-        self.scores[~hit] *= c.score_decay
-        self.confirmed |= self.hits >= c.min_hits
+        weighted = (1.0 - c.score_smoothing) * np.asarray(det_scores)  # numpy's dtype rules
+        _record(np.asarray(matched), weighted, self.hits, self.misses, self.scores,
+                self.confirmed, self.age, c.score_smoothing, c.score_decay, c.min_hits)
 
     def birth(self, types: np.ndarray, scores: np.ndarray) -> np.ndarray:
         """Appends new tentative tracks (the caller filters by ``birth_score`` first).
@@ -124,17 +119,14 @@ class Lifecycle:
         """
         b = len(types)
         start = len(self)
-        new_ids = self.next_id + np.arange(b, dtype=np.int64)
-        self.ids = np.concatenate([self.ids, new_ids])
-        self.id_str = np.concatenate([self.id_str, new_ids.astype(str).astype(object)])
-        self.next_id += b
-        self.types = np.concatenate([self.types, np.asarray(types, np.int8)])
-        self.scores = np.concatenate([self.scores, np.asarray(scores, np.float64)])
-        self.hits = np.concatenate([self.hits, np.ones(b, np.int64)])
-        self.misses = np.concatenate([self.misses, np.zeros(b, np.int64)])
-        self.age = np.concatenate([self.age, np.zeros(b, np.int64)])
         early = self.frame_count <= self.config.min_hits - 1 or self.config.min_hits <= 1
-        self.confirmed = np.concatenate([self.confirmed, np.full(b, early)])
+        (self.ids, self.types, self.scores, self.hits, self.misses, self.age,
+         self.confirmed) = _appended(self.ids, self.types, self.scores, self.hits, self.misses,
+                                     self.age, self.confirmed, self.next_id,
+                                     np.asarray(types, np.int8), np.asarray(scores, np.float64),
+                                     early)
+        self.id_str = np.concatenate([self.id_str, self.ids[start:].astype(str).astype(object)])
+        self.next_id += b
         return np.arange(start, start + b)
 
     def birth_mask(self, scores: np.ndarray) -> np.ndarray:
@@ -143,9 +135,7 @@ class Lifecycle:
 
     def alive(self) -> np.ndarray:
         """(M,) bool: tracks that survive this frame."""
-        dead = self.misses > self.config.max_age
-        dead |= ~self.confirmed & (self.misses > 0)
-        return ~dead  # type: ignore[no-any-return]
+        return _alive(self.misses, self.confirmed, self.config.max_age)  # type: ignore[no-any-return]
 
     def compact(self) -> np.ndarray:
         """Removes dead tracks.
@@ -153,10 +143,12 @@ class Lifecycle:
         Returns:
             (M,) bool mask of the kept tracks, to apply to the tracker's own per-track arrays.
         """
-        keep = self.alive()
-        for name in ("ids", "id_str", "types", "scores", "hits", "misses", "age", "confirmed"):
-            setattr(self, name, getattr(self, name)[keep])
-        return keep
+        c = self.config
+        (keep, self.ids, self.types, self.scores, self.hits, self.misses, self.age,
+         self.confirmed) = _compacted(self.ids, self.types, self.scores, self.hits, self.misses,
+                                      self.age, self.confirmed, c.max_age)
+        self.id_str = self.id_str[keep]
+        return keep  # type: ignore[no-any-return]
 
     def output_mask(self) -> np.ndarray:
         """(M,) bool: tracks to write this frame (confirmed, not coasted too long)."""
@@ -165,3 +157,113 @@ class Lifecycle:
     def id_strings(self, index: np.ndarray) -> np.ndarray:
         """(K,) object array of str ids of the given tracks."""
         return self.id_str[index]  # type: ignore[no-any-return]
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled bookkeeping: a handful of small arrays per frame, where numpy's per-call cost would
+# dominate. Each kernel does what the numpy expression in its docstring does, value for value.
+
+
+@numba.njit(cache=True)
+def _alive(misses: np.ndarray, confirmed: np.ndarray, max_age: int) -> np.ndarray:
+    """(M,) bool: not (more than ``max_age`` misses, or a miss before confirmation)."""
+    keep = np.empty(len(misses), np.bool_)
+    for i in range(len(misses)):
+        keep[i] = not (misses[i] > max_age or (not confirmed[i] and misses[i] > 0))
+    return keep
+
+
+@numba.njit(cache=True)
+def _record(matched: np.ndarray, weighted: np.ndarray, hits: np.ndarray, misses: np.ndarray,
+            scores: np.ndarray, confirmed: np.ndarray, age: np.ndarray, smoothing: float,
+            decay: float, min_hits: int) -> None:
+    """Records one frame's matches in place.
+
+    ``age += 1``; matched tracks get ``misses = 0``, ``hits += 1``,
+    ``scores = smoothing * scores + weighted``; the others ``misses += 1``, ``scores *= decay``;
+    then ``confirmed |= hits >= min_hits``.
+    """
+    m = len(hits)
+    hit = np.zeros(m, np.bool_)
+    fresh = np.empty(len(matched))
+    for k in range(len(matched)):
+        hit[matched[k]] = True
+        fresh[k] = smoothing * scores[matched[k]] + weighted[k]  # all read before any write
+    for k in range(len(matched)):
+        scores[matched[k]] = fresh[k]
+    for i in range(m):
+        age[i] += 1
+        if hit[i]:
+            misses[i] = 0
+            hits[i] += 1
+        else:
+            misses[i] += 1
+            scores[i] *= decay
+        if hits[i] >= min_hits:
+            confirmed[i] = True
+
+
+@numba.njit(cache=True)
+def _compacted(ids: np.ndarray, types: np.ndarray, scores: np.ndarray, hits: np.ndarray,
+               misses: np.ndarray, age: np.ndarray, confirmed: np.ndarray, max_age: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                          np.ndarray, np.ndarray]:
+    """``keep`` (:meth:`Lifecycle.alive`) and every array indexed by it."""
+    m = len(ids)
+    keep = _alive(misses, confirmed, max_age)
+    k = 0
+    for i in range(m):
+        k += keep[i]
+    out_ids = np.empty(k, ids.dtype)
+    out_types = np.empty(k, types.dtype)
+    out_scores = np.empty(k, scores.dtype)
+    out_hits = np.empty(k, hits.dtype)
+    out_misses = np.empty(k, misses.dtype)
+    out_age = np.empty(k, age.dtype)
+    out_confirmed = np.empty(k, confirmed.dtype)
+    k = 0
+    for i in range(m):
+        if keep[i]:
+            out_ids[k] = ids[i]
+            out_types[k] = types[i]
+            out_scores[k] = scores[i]
+            out_hits[k] = hits[i]
+            out_misses[k] = misses[i]
+            out_age[k] = age[i]
+            out_confirmed[k] = confirmed[i]
+            k += 1
+    return keep, out_ids, out_types, out_scores, out_hits, out_misses, out_age, out_confirmed
+
+
+@numba.njit(cache=True)
+def _appended(ids: np.ndarray, types: np.ndarray, scores: np.ndarray, hits: np.ndarray,
+              misses: np.ndarray, age: np.ndarray, confirmed: np.ndarray, next_id: int,
+              new_types: np.ndarray, new_scores: np.ndarray, early: bool
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                         np.ndarray]:
+    """Every array with B new tentative tracks appended (ids ``next_id ..``, one hit, age 0)."""
+    m = len(ids)
+    n = m + len(new_types)
+    out_ids = np.empty(n, ids.dtype)
+    out_types = np.empty(n, types.dtype)
+    out_scores = np.empty(n, scores.dtype)
+    out_hits = np.empty(n, hits.dtype)
+    out_misses = np.empty(n, misses.dtype)
+    out_age = np.empty(n, age.dtype)
+    out_confirmed = np.empty(n, confirmed.dtype)
+    out_ids[:m] = ids
+    out_types[:m] = types
+    out_scores[:m] = scores
+    out_hits[:m] = hits
+    out_misses[:m] = misses
+    out_age[:m] = age
+    out_confirmed[:m] = confirmed
+    for k in range(len(new_types)):
+        out_ids[m + k] = next_id + k
+        out_types[m + k] = new_types[k]
+        out_scores[m + k] = new_scores[k]
+        out_hits[m + k] = 1
+        out_misses[m + k] = 0
+        out_age[m + k] = 0
+        out_confirmed[m + k] = early
+    return out_ids, out_types, out_scores, out_hits, out_misses, out_age, out_confirmed

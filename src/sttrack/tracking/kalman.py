@@ -616,6 +616,100 @@ def _track_boxes(state: np.ndarray, z: np.ndarray, size: np.ndarray, yaw: np.nda
     return out
 
 
+_MODEL_CODE = {MotionModel.CA: 0, MotionModel.CV: 1, MotionModel.CTRA: 2}
+
+
+@numba.njit(cache=True)
+def _with_births(state: np.ndarray, cov: np.ndarray, z: np.ndarray, size: np.ndarray,
+                 yaw: np.ndarray, boxes: np.ndarray, di: np.ndarray, det_types: np.ndarray,
+                 tables: np.ndarray, model: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The track arrays with B new tracks appended, started at detections ``di``.
+
+    A new track sits at its detection with zero motion (CTRA: the box heading as course) and a
+    diagonal covariance from the per-class ``r_pos``, ``r_yaw``, ``p0_*`` (paper §III-D).
+
+    Args:
+        state: (M, 6) states.
+        cov: (M, 6, 6) covariances.
+        z: (M,) centre heights.
+        size: (M, 3) sizes.
+        yaw: (M,) box headings.
+        boxes: (N, 7) detection boxes.
+        di: (B,) the detections that start tracks.
+        det_types: (N,) detection types.
+        tables: (5, 5) per-type ``r_pos``, ``r_yaw``, ``p0_vel``, ``p0_omega``, ``p0_acc``.
+        model: 0 CA, 1 CV, 2 CTRA (:data:`_MODEL_CODE`).
+
+    Returns:
+        The (M + B)-row arrays.
+    """
+    m = len(z)
+    n = m + len(di)
+    new_state = np.zeros((n, 6))
+    new_cov = np.zeros((n, 6, 6))
+    new_z = np.empty(n)
+    new_size = np.empty((n, 3))
+    new_yaw = np.empty(n)
+    new_state[:m] = state
+    new_cov[:m] = cov
+    new_z[:m] = z
+    new_size[:m] = size
+    new_yaw[:m] = yaw
+    for k in range(len(di)):
+        i = m + k
+        j = di[k]
+        t = det_types[j]
+        r_pos = tables[0, t]
+        p0_vel = tables[2, t]
+        p0_acc = tables[4, t]
+        new_state[i, 0] = boxes[j, 0]
+        new_state[i, 1] = boxes[j, 1]
+        new_cov[i, 0, 0] = r_pos * r_pos
+        new_cov[i, 1, 1] = r_pos * r_pos
+        if model == 2:
+            new_state[i, 2] = boxes[j, 6]
+            new_cov[i, 2, 2] = tables[1, t] * tables[1, t]
+            new_cov[i, 3, 3] = p0_vel * p0_vel
+            new_cov[i, 4, 4] = tables[3, t] * tables[3, t]
+            new_cov[i, 5, 5] = p0_acc * p0_acc
+        else:
+            new_cov[i, 2, 2] = p0_vel * p0_vel
+            new_cov[i, 3, 3] = p0_vel * p0_vel
+            if model == 0:
+                new_cov[i, 4, 4] = p0_acc * p0_acc
+                new_cov[i, 5, 5] = p0_acc * p0_acc
+        new_z[i] = boxes[j, 2]
+        for c in range(3):
+            new_size[i, c] = boxes[j, 3 + c]
+        new_yaw[i] = boxes[j, 6]
+    return new_state, new_cov, new_z, new_size, new_yaw
+
+
+@numba.njit(cache=True)
+def _kept(keep: np.ndarray, state: np.ndarray, cov: np.ndarray, z: np.ndarray, size: np.ndarray,
+          yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The rows ``keep`` of every track array."""
+    n = 0
+    for i in range(len(keep)):
+        n += keep[i]
+    new_state = np.empty((n, 6))
+    new_cov = np.empty((n, 6, 6))
+    new_z = np.empty(n)
+    new_size = np.empty((n, 3))
+    new_yaw = np.empty(n)
+    k = 0
+    for i in range(len(keep)):
+        if keep[i]:
+            new_state[k] = state[i]
+            new_cov[k] = cov[i]
+            new_z[k] = z[i]
+            new_size[k] = size[i]
+            new_yaw[k] = yaw[i]
+            k += 1
+    return new_state, new_cov, new_z, new_size, new_yaw
+
+
 def _wrap(angle_rad: FloatArray) -> FloatArray:
     """Fast wrap to [-pi, pi] for internal state (outputs go through ``wrap_angle``)."""
     return np.remainder(angle_rad + np.pi, 2.0 * np.pi) - np.pi  # type: ignore[no-any-return]
@@ -670,6 +764,8 @@ class KalmanTracker:
             "mahalanobis_max", "smooth_size", "smooth_yaw", "align_speed")}
         self._update_tables = np.stack([self._lookup[f] for f in (
             "r_pos", "r_yaw", "smooth_size", "smooth_yaw")])  # the rows _update_tracks reads
+        self._birth_tables = np.stack([self._lookup[f] for f in (
+            "r_pos", "r_yaw", "p0_vel", "p0_omega", "p0_acc")])  # the rows _with_births reads
         self.life = Lifecycle(c.lifecycle)
         self._axis_cache: tuple[float, FloatArray, FloatArray] | None = None
         self.reset()
@@ -792,35 +888,15 @@ class KalmanTracker:
         if len(di) == 0:
             return di
         self.life.birth(det.types[di], det.scores[di])
-        types = det.types[di]
-        boxes = det.boxes[di]
-        b = len(di)
-        state = np.zeros((b, 6))
-        state[:, :2] = boxes[:, :2]
-        cov = np.zeros((b, 6, 6))
-        r2 = self._lookup["r_pos"][types] ** 2
-        cov[:, 0, 0] = cov[:, 1, 1] = r2
-        if self._ctra:
-            state[:, 2] = boxes[:, 6]
-            cov[:, 2, 2] = self._lookup["r_yaw"][types] ** 2
-            cov[:, 3, 3] = self._lookup["p0_vel"][types] ** 2
-            cov[:, 4, 4] = self._lookup["p0_omega"][types] ** 2
-            cov[:, 5, 5] = self._lookup["p0_acc"][types] ** 2
-        else:
-            cov[:, 2, 2] = cov[:, 3, 3] = self._lookup["p0_vel"][types] ** 2
-            if self.config.motion_model is MotionModel.CA:
-                cov[:, 4, 4] = cov[:, 5, 5] = self._lookup["p0_acc"][types] ** 2
-        self.state = np.concatenate([self.state, state])
-        self.cov = np.concatenate([self.cov, cov])
-        self.z = np.concatenate([self.z, boxes[:, 2]])
-        self.size = np.concatenate([self.size, boxes[:, 3:6]])
-        self.yaw = np.concatenate([self.yaw, boxes[:, 6]])
+        self.state, self.cov, self.z, self.size, self.yaw = _with_births(
+            self.state, self.cov, self.z, self.size, self.yaw, det.boxes, di, det.types,
+            self._birth_tables, _MODEL_CODE[self.config.motion_model])
         return di
 
     def _compact(self) -> np.ndarray:
         keep = self.life.compact()
-        self.state, self.cov = self.state[keep], self.cov[keep]
-        self.z, self.size, self.yaw = self.z[keep], self.size[keep], self.yaw[keep]
+        self.state, self.cov, self.z, self.size, self.yaw = _kept(
+            keep, self.state, self.cov, self.z, self.size, self.yaw)
         return keep
 
     def _output_motion(self) -> tuple[FloatArray, FloatArray]:

@@ -3,7 +3,7 @@ import torch
 
 from sttrack.errors import InputError
 from sttrack.model.features import feature_dim
-from sttrack.model.modules import ModelConfig, STTModel
+from sttrack.model.modules import ModelConfig, STTModel, inference_module
 
 CFG = ModelConfig(d_model=32, heads=4, ff_dim=64, track_length=5, context_size=6, appearance_dim=3)
 
@@ -84,3 +84,72 @@ def test_detach_queries_freezes_everything_but_heads():
     heads = {id(p) for p in model.state_head_parameters()}
     for p in model.parameters():
         assert (p.grad is not None) == (id(p) in heads)
+
+
+# -- the tracker's inference path (STTInference) ------------------------------------------------
+
+
+def _packed(ctx, ctx_valid, order=None):
+    """The valid context slots of (B, K, C) inputs as packed pairs (features, track, slot)."""
+    rows, cols = ctx_valid.nonzero(as_tuple=True)
+    if order is not None:
+        rows, cols = rows[order], cols[order]
+    return ctx[rows, cols], rows, cols
+
+
+@pytest.mark.parametrize("script", [False, True], ids=["eager", "torchscript"])
+@pytest.mark.parametrize(
+    "kw",
+    [{}, {"tf_layers": 1}, {"tf_layers": 3, "tdi_layers": 2}, {"heads": 1}],
+    ids=["default layers", "no fusion layer", "deeper", "one head"],
+)
+def test_inference_path_equals_training_forward(kw, script):
+    torch.manual_seed(0)
+    model = STTModel(CFG.replace(**kw)).eval()
+    inference = inference_module(model, script=script)
+    hist, hv, dt, ctx, cv = _inputs()
+    with torch.inference_mode():
+        queries = model.track_queries(hist, hv, dt)
+        logits, _ = model.interact(queries, ctx, cv)
+        states = model.decode_state(queries)
+        q, state = inference(hist, hv, dt)
+        packed = inference.association_logits(q, *_packed(ctx, cv), cv.shape[1])
+    torch.testing.assert_close(q, queries, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(state, states, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(packed, logits[cv], rtol=1e-5, atol=1e-5)
+
+
+def test_inference_pairs_in_any_order_and_padding_unseen():
+    torch.manual_seed(0)
+    model = STTModel(CFG).eval()
+    inference = inference_module(model, script=False)
+    hist, hv, dt, ctx, cv = _inputs()
+    q = torch.randn(4, CFG.d_model)
+    with torch.inference_mode():
+        a = inference.association_logits(q, *_packed(ctx, cv), 6)
+        order = torch.randperm(int(cv.sum()), generator=torch.Generator().manual_seed(1))
+        b = inference.association_logits(q, *_packed(ctx, cv, order), 6)
+        wider = inference.association_logits(q, *_packed(ctx, cv), 9)  # K above the largest slot
+        hist2 = hist.clone()
+        hist2[~hv] = 1e3
+        q1, s1 = inference(hist, hv, dt)
+        q2, s2 = inference(hist2, hv, dt)
+    torch.testing.assert_close(b, a[order], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(wider, a, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(q2, q1, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(s2, s1, rtol=1e-5, atol=1e-5)
+
+
+def test_inference_uses_the_current_parameters():
+    torch.manual_seed(0)
+    model = STTModel(CFG).eval()
+    inference = inference_module(model, script=True)
+    hist, hv, dt, ctx, cv = _inputs()
+    with torch.inference_mode():
+        before, _ = inference(hist, hv, dt)
+    with torch.no_grad():
+        model.query_norm.bias.add_(1.0)
+    with torch.inference_mode():
+        after, _ = inference(hist, hv, dt)
+        torch.testing.assert_close(after, model.track_queries(hist, hv, dt), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(after, before + 1.0, rtol=1e-5, atol=1e-5)

@@ -24,9 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
+from typing import TYPE_CHECKING, cast
 
 import torch
-from torch import nn
+from torch import Tensor, nn
+from torch.nn import functional as F
 
 from sttrack.model.features import feature_dim
 from sttrack.types import FrozenConfig
@@ -232,3 +235,206 @@ class STTModel(nn.Module):
         pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=ctx_valid.device), ~ctx_valid],
                         dim=1)
         return self.tdi_norm(self.interaction(tokens, src_key_padding_mask=pad))  # type: ignore[no-any-return]
+
+
+class STTInference(nn.Module):
+    """The online tracker's inference path through a trained :class:`STTModel`.
+
+    The same parameters (shared with ``model``, not copied) and the same math as
+    :meth:`STTModel.track_queries` + :meth:`STTModel.decode_state` and :meth:`STTModel.interact`,
+    rearranged for the tracker's small batches (~100 tracks, sets of ~10 tokens) on one CPU thread,
+    where the cost is in per-(track, head) kernel overhead rather than arithmetic:
+
+    - attention is written out as two batched matmuls and a softmax as ``exp / sum`` (torch's
+      fused attention and its softmax cost about 1 µs per (track, head) on sets this small, several
+      times the arithmetic); the last TF layer's single-query attention sums heads with a matmul;
+    - TDI's per-token work (DE, projections, feed-forward, association head) runs on the valid
+      context detections only, packed (P, C); only the attention sees the padded (B, 1 + K) layout;
+    - the association head's first layer is split into its context and query halves, so the query
+      half is computed once per track instead of once per context detection;
+    - TDI's state head, which the tracker does not read, is not computed.
+
+    Outputs equal the training forward's within float32 rounding (tests/model/test_modules.py).
+    Layers are pre-norm with GELU and no dropout, as :func:`_layers` builds them.
+
+    Args:
+        model: the network (its parameters are used as they are at each call).
+    """
+
+    if TYPE_CHECKING:  # buffers; not class annotations, which TorchScript cannot resolve as strings
+        freqs: Tensor
+        state_scale: Tensor
+
+    def __init__(self, model: STTModel) -> None:
+        super().__init__()
+        d, h = model.config.d_model, model.config.heads
+        self.d_model = d
+        self.encoder = model.encoder
+        self.time_proj = model.time_proj
+        self.agg_token = model.agg_token
+        self.fusion = nn.ModuleList(
+            [] if model.fusion is None else [_InferenceLayer(x, h) for x in model.fusion.layers])
+        self.pool = _InferencePool(model.pool, h)
+        self.query_norm = model.query_norm
+        self.tsd = model.tsd
+        self.query_type = model.query_type
+        self.interaction = nn.ModuleList([_InferenceLayer(x, h) for x in model.interaction.layers])
+        self.tdi_norm = model.tdi_norm
+        self.assoc_in = cast(nn.Linear, model.assoc_head[0])
+        self.assoc_out = model.assoc_head[2]
+        self.register_buffer("freqs", model.freqs, persistent=False)
+        self.register_buffer("state_scale", model.state_scale, persistent=False)
+
+    def forward(self, hist_features: torch.Tensor, hist_valid: torch.Tensor,
+                hist_dt_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """DE + TF + TSD: the track queries and their states.
+
+        Args:
+            hist_features: (B, T, C) history detection features.
+            hist_valid: (B, T) bool, False for padding.
+            hist_dt_s: (B, T) detection time minus query time, seconds.
+
+        Returns:
+            (B, D) track queries and (B, 6) states at the query time (reference frame).
+        """
+        b, t = hist_valid.shape
+        d, n = self.d_model, t + 1
+        angles = hist_dt_s[..., None] * self.freqs
+        tokens = torch.empty(b, n, d, dtype=hist_features.dtype, device=hist_features.device)
+        tokens[:, 0] = self.agg_token[0, 0]
+        tokens[:, 1:] = self.encoder(hist_features) + self.time_proj(
+            torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1))
+        pad = torch.cat([torch.zeros_like(hist_valid[:, :1]), ~hist_valid], dim=1)
+        mask = torch.zeros(b, n, dtype=tokens.dtype, device=tokens.device).masked_fill_(
+            pad, float("-inf"))
+        x = tokens.view(b * n, d)
+        for layer in self.fusion:
+            x = layer(x, None, b, n, mask)
+        q = self.query_norm(self.pool(x.view(b, n, d), mask))
+        return q, self.tsd(q) * self.state_scale
+
+    @torch.jit.export
+    def association_logits(self, queries: torch.Tensor, ctx_features: torch.Tensor,
+                           ctx_track: torch.Tensor, ctx_slot: torch.Tensor,
+                           k: int) -> torch.Tensor:
+        """TDI association logits of packed (track, context detection) pairs.
+
+        Args:
+            queries: (B, D) track queries.
+            ctx_features: (P, C) features of the pairs' detections.
+            ctx_track: (P,) int64 track (row of ``queries``) of each pair.
+            ctx_slot: (P,) int64 slot of each pair in its track's context, in [0, K); the slots
+                of one track are distinct.
+            k: K, the context size (at least the largest slot + 1).
+
+        Returns:
+            (P,) association logits.
+        """
+        b, d, n = queries.shape[0], self.d_model, k + 1
+        x = torch.cat([queries + self.query_type[0], self.encoder(ctx_features)])
+        pos = torch.cat([torch.arange(b, device=queries.device) * n, ctx_track * n + 1 + ctx_slot])
+        mask = torch.full((b * n,), float("-inf"), dtype=x.dtype, device=x.device)
+        mask = mask.index_fill_(0, pos, 0.0).view(b, n)
+        for layer in self.interaction:
+            x = layer(x, pos, b, n, mask)
+        x = self.tdi_norm(x)
+        w = self.assoc_in.weight
+        per_track = F.linear(x[:b], w[:, d:])
+        hidden = F.linear(x[b:], w[:, :d], self.assoc_in.bias) + per_track[ctx_track]
+        return self.assoc_out(F.gelu(hidden))[:, 0]  # type: ignore[no-any-return]
+
+
+
+def inference_module(model: STTModel, script: bool = True) -> STTInference:
+    """The online tracker's :class:`STTInference` for ``model``, compiled with TorchScript if ``script``.
+
+    TorchScript runs the same aten ops as eager mode (it fuses nothing on CPU), so the results are
+    the same; it saves the Python dispatch of the ~80 small ops of a frame. ``torch.jit.script``
+    is deprecated in torch 2 (it still works in the pinned version); its warning is silenced.
+    """
+    module = STTInference(model).eval()
+    if not script:
+        return module
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return cast(STTInference, torch.jit.script(module))
+
+class _InferenceLayer(nn.Module):
+    """A pre-norm :class:`nn.TransformerEncoderLayer` (GELU, no dropout) on packed tokens.
+
+    Args:
+        layer: the layer whose parameters are used.
+        heads: its attention heads.
+    """
+
+    def __init__(self, layer: nn.TransformerEncoderLayer, heads: int) -> None:
+        super().__init__()
+        self.norm1, self.norm2 = layer.norm1, layer.norm2
+        self.self_attn = layer.self_attn
+        self.linear1, self.linear2 = layer.linear1, layer.linear2
+        self.d_model, self.heads = layer.norm1.normalized_shape[0], heads
+        self.scale = (self.d_model // heads) ** -0.5
+
+    def forward(self, x: Tensor, pos: Tensor | None, b: int, n: int, mask: Tensor) -> Tensor:
+        """One layer.
+
+        Args:
+            x: (P, D) tokens.
+            pos: (P,) index of each token in the padded (B * L) layout; None: x is that layout.
+            b: B, sets.
+            n: L, tokens per padded set.
+            mask: (B, L) additive key mask (0 or -inf).
+
+        Returns:
+            (P, D) tokens.
+        """
+        d, h = self.d_model, self.heads
+        attn = self.self_attn
+        qkv = F.linear(self.norm1(x), attn.in_proj_weight, attn.in_proj_bias)
+        if pos is not None:
+            qkv = torch.zeros(b * n, 3 * d, dtype=x.dtype, device=x.device).index_copy_(0, pos, qkv)
+        qkv = qkv.view(b, n, 3, h, d // h).permute(2, 0, 3, 1, 4)
+        s = torch.matmul(qkv[0], qkv[1].transpose(-1, -2)).mul_(self.scale).add_(
+            mask[:, None, None, :])
+        s = s.sub_(s.amax(dim=-1, keepdim=True)).exp_()
+        a = torch.matmul(s.div_(s.sum(dim=-1, keepdim=True)), qkv[2])
+        a = a.transpose(1, 2).reshape(b * n, d)
+        if pos is not None:
+            a = a.index_select(0, pos)
+        x = x + attn.out_proj(a)
+        return x + self.linear2(F.gelu(self.linear1(self.norm2(x))))  # type: ignore[no-any-return]
+
+
+class _InferencePool(nn.Module):
+    """:class:`_PoolLayer` with its single-query attention written out (heads summed by a matmul).
+
+    Args:
+        pool: the layer whose parameters are used.
+        heads: its attention heads.
+    """
+
+    if TYPE_CHECKING:
+        head_sum: Tensor
+
+    def __init__(self, pool: _PoolLayer, heads: int) -> None:
+        super().__init__()
+        self.norm_q, self.norm_kv, self.norm_ff = pool.norm_q, pool.norm_kv, pool.norm_ff
+        self.attn, self.ff = pool.attn, pool.ff
+        d = pool.norm_q.normalized_shape[0]
+        self.d_model, self.scale = d, (d // heads) ** -0.5
+        # (D, H) indicator of each embedding column's head.
+        self.register_buffer("head_sum", torch.eye(heads).repeat_interleave(d // heads, dim=0),
+                             persistent=False)
+
+    def forward(self, tokens: Tensor, mask: Tensor) -> Tensor:
+        """tokens: (B, L, D), mask: (B, L) additive key mask -> (B, D) first-token output."""
+        d = self.d_model
+        w, bias = self.attn.in_proj_weight, self.attn.in_proj_bias
+        q = tokens[:, 0]
+        query = F.linear(self.norm_q(q), w[:d], bias[:d]) * self.scale
+        kv = F.linear(self.norm_kv(tokens), w[d:], bias[d:])
+        s = torch.matmul(query[:, None, :] * kv[..., :d], self.head_sum).add_(mask[..., None])
+        s = s.sub_(s.amax(dim=1, keepdim=True)).exp_()
+        weights = torch.matmul(s.div_(s.sum(dim=1, keepdim=True)), self.head_sum.t())
+        h = q + self.attn.out_proj((weights * kv[..., d:]).sum(dim=1))
+        return h + self.ff(self.norm_ff(h))  # type: ignore[no-any-return]

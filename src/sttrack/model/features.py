@@ -96,12 +96,6 @@ def world_records(
     )
 
 
-def _rotate(vec: FloatArray, cos: FloatArray, sin: FloatArray) -> FloatArray:
-    """Rotates (..., 2) vectors by the angle whose cos/sin are (...) arrays."""
-    x, y = vec[..., 0], vec[..., 1]
-    return np.stack([cos * x - sin * y, sin * x + cos * y], axis=-1)
-
-
 def detection_features(
     records: FloatArray,
     appearance: np.ndarray,
@@ -125,35 +119,36 @@ def detection_features(
     """
     records = np.asarray(records, np.float64)
     shape = records.shape[:-1]
-    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
-    c, s = np.broadcast_to(c, shape), np.broadcast_to(s, shape)
-    rel = records[..., 0:3] - origin_world
-    xy = _rotate(rel[..., :2], c, -s)  # world -> reference frame: rotate by -yaw_ref
-    heading = records[..., 6] - yaw_ref_rad
-    speed = _rotate(records[..., 7:9], c, -s)
-    accel = _rotate(records[..., 9:11], c, -s)
-    has_motion = np.isfinite(speed).all(axis=-1)
-    speed = np.where(np.isfinite(speed), speed, 0.0)
-    accel = np.where(np.isfinite(accel), accel, 0.0)
-    types = np.clip(records[..., 11].astype(np.int64), 0, NUM_TYPES - 1)
     appearance = np.asarray(appearance, np.float32)
     f = appearance.shape[-1]
-    out = np.zeros((*shape, BASE_DIM + f), np.float32)
-    out[..., 0:2] = xy / POS_SCALE_M
+    out = np.empty((*shape, BASE_DIM + f), np.float32)  # every column is written below
+    # World -> reference frame: rotate by -yaw_ref, (x, y) -> (c x + s y, c y - s x).
+    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
+    rel = records[..., 0:3] - origin_world
+    out[..., 0] = (c * rel[..., 0] + s * rel[..., 1]) / POS_SCALE_M
+    out[..., 1] = (c * rel[..., 1] - s * rel[..., 0]) / POS_SCALE_M
     out[..., 2] = rel[..., 2] / POS_SCALE_M
     out[..., 3:6] = np.log(np.maximum(records[..., 3:6], 1e-3))
+    heading = records[..., 6] - yaw_ref_rad
     out[..., 6] = np.sin(heading)
     out[..., 7] = np.cos(heading)
-    out[..., 8:10] = speed / VEL_SCALE_MPS
-    out[..., 10:12] = accel / ACC_SCALE_MPS2
-    out[..., COL_MOTION_FLAG] = has_motion
+    motion = np.empty((*shape, 4))  # speed, accel in the frame; NaN where the detector gave none
+    motion[..., 0] = c * records[..., 7] + s * records[..., 8]
+    motion[..., 1] = c * records[..., 8] - s * records[..., 7]
+    motion[..., 2] = c * records[..., 9] + s * records[..., 10]
+    motion[..., 3] = c * records[..., 10] - s * records[..., 9]
+    finite = np.isfinite(motion)
+    out[..., COL_MOTION_FLAG] = finite[..., 0] & finite[..., 1]
+    motion[~finite] = 0.0
+    out[..., 8:10] = motion[..., 0:2] / VEL_SCALE_MPS
+    out[..., 10:12] = motion[..., 2:4] / ACC_SCALE_MPS2
     out[..., COL_DT] = dt_s
     out[..., 14] = records[..., 12]
+    types = np.clip(records[..., 11].astype(np.int64), 0, NUM_TYPES - 1)
     out[..., 15:20] = np.arange(NUM_TYPES) == types[..., None]
-    if f:
-        present = np.isfinite(appearance).all(axis=-1)
-        out[..., COL_APPEARANCE_FLAG] = present
-        out[..., BASE_DIM:] = np.where(present[..., None], appearance, 0.0)
+    present = np.isfinite(appearance).all(axis=-1) if f else np.zeros(shape, bool)
+    out[..., COL_APPEARANCE_FLAG] = present
+    out[..., BASE_DIM:] = np.where(present[..., None], appearance, 0.0)
     return out
 
 
@@ -190,12 +185,11 @@ def states_to_reference(states_world: FloatArray, origin_world: FloatArray,
     Returns:
         (..., 6) states relative to the origins, along the reference axes.
     """
-    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
-    out = np.empty(np.broadcast_shapes(np.shape(states_world), np.shape(c) + (6,)))
-    out[..., 0:2] = _rotate(states_world[..., 0:2] - origin_world[..., :2], c, -s)
-    out[..., 2:4] = _rotate(states_world[..., 2:4], c, -s)
-    out[..., 4:6] = _rotate(states_world[..., 4:6], c, -s)
-    return out
+    states = np.asarray(states_world, np.float64)
+    rel = np.array(np.broadcast_to(states, np.broadcast_shapes(states.shape,
+                                                               np.shape(yaw_ref_rad) + (6,))))
+    rel[..., 0:2] -= origin_world[..., :2]
+    return _rotate_states(rel, np.cos(yaw_ref_rad), -np.sin(yaw_ref_rad))
 
 
 def states_to_world(states_ref: FloatArray, origin_world: FloatArray,
@@ -210,9 +204,26 @@ def states_to_world(states_ref: FloatArray, origin_world: FloatArray,
     Returns:
         (..., 6) world-frame states.
     """
-    c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
-    out = np.empty(np.broadcast_shapes(np.shape(states_ref), np.shape(c) + (6,)))
-    out[..., 0:2] = _rotate(states_ref[..., 0:2], c, s) + origin_world[..., :2]
-    out[..., 2:4] = _rotate(states_ref[..., 2:4], c, s)
-    out[..., 4:6] = _rotate(states_ref[..., 4:6], c, s)
+    out = _rotate_states(np.asarray(states_ref, np.float64), np.cos(yaw_ref_rad),
+                         np.sin(yaw_ref_rad))
+    out[..., 0:2] += origin_world[..., :2]
+    return out
+
+
+def _rotate_states(states: FloatArray, cos: FloatArray, sin: FloatArray) -> FloatArray:
+    """Rotates the (x, y), (vx, vy) and (ax, ay) pairs of (..., 6) states by an angle.
+
+    Args:
+        states: (..., 6) states.
+        cos: (...) cosines of the angles (broadcast with the states).
+        sin: (...) sines.
+
+    Returns:
+        (..., 6) rotated states.
+    """
+    cos, sin = np.asarray(cos)[..., None], np.asarray(sin)[..., None]
+    x, y = states[..., 0::2], states[..., 1::2]
+    out = np.empty(np.broadcast_shapes(states.shape, cos.shape[:-1] + (6,)))
+    out[..., 0::2] = cos * x - sin * y
+    out[..., 1::2] = sin * x + cos * y
     return out

@@ -271,3 +271,69 @@ def test_defaults_are_the_dev_tuned_settings():
            c.lifecycle.min_hits, c.lifecycle.max_age, c.lifecycle.max_coast_output,
            c.lifecycle.score_decay)
     assert got == (0.1, 0.2, 10, "association", 0.2, 0.2, False, 0.7, 2, 20, 4, 0.5)
+
+
+# -- the packed inference path against the padded training-forward formulation -----------------
+
+
+def _padded_probabilities(tracker, rec, app, types, usable, t_now):
+    """(M, N) probabilities the way the model was trained: every track's K nearest candidates
+    padded to (M', K) and fed to ``STTModel.interact``."""
+    import torch
+
+    from sttrack.model.features import detection_features
+
+    dt = t_now - tracker.tau_s
+    s = tracker.state_w
+    pred = s[:, :2] + s[:, 2:4] * dt + 0.5 * s[:, 4:6] * dt * dt
+    dist = np.hypot(pred[:, None, 0] - rec[None, :, 0], pred[:, None, 1] - rec[None, :, 1])
+    ok = (dist < tracker.radius) & (tracker.life.types[:, None] == types[None, :]) & usable
+    active = np.flatnonzero(ok.any(axis=1))
+    ok = ok[active]
+    k = min(tracker.context_size, int(ok.sum(axis=1).max()))
+    nearest = np.argsort(np.where(ok, dist[active], np.inf), axis=1, kind="stable")[:, :k]
+    valid = np.take_along_axis(ok, nearest, axis=1)
+    feats = detection_features(rec[nearest], app[nearest], np.full(nearest.shape, dt),
+                               tracker.origin[active, None, :], tracker.yaw_ref)
+    feats[~valid] = 0.0
+    with torch.inference_mode():
+        logits, _ = tracker.model.interact(tracker.query[active], torch.from_numpy(feats),
+                                           torch.from_numpy(valid))
+        prob = torch.sigmoid(logits).numpy().astype(np.float64)
+    full = np.zeros((len(tracker.life), len(rec)))
+    rows = np.broadcast_to(active[:, None], nearest.shape)
+    full[rows[valid], nearest[valid]] = prob[valid]
+    return full, int(ok.sum(axis=1).max())
+
+
+@pytest.mark.parametrize("script", [False, True], ids=["eager", "torchscript"])
+def test_packed_context_probabilities_match_padded_interact(ckpt, script):
+    from sttrack.model.features import world_records
+    from sttrack.tracking.base import detections_in_world
+
+    seg = labelled_segment("dense", frames=6, objects=60, seed=14, fp_per_frame=40.0,
+                           feature_dim=4)
+    tracker = _tracker(ckpt, torchscript=script, context_radius_m=15.0)
+    frames = list(seg.frames())
+    for f in frames[:-1]:
+        tracker.step(f)
+    f = frames[-1]
+    det = detections_in_world(f)
+    rec = world_records(det.boxes, det.speed, det.accel, det.types, det.scores)
+    app = tracker._appearance(det.features, len(det))
+    usable = det.scores >= tracker.config.min_score
+    t_now = (f.timestamp_micros - tracker.first_micros) * 1e-6
+    want, most = _padded_probabilities(tracker, rec, app, det.types, usable, t_now)
+    got = tracker._probabilities(rec, app, det.types, usable, t_now)
+    assert most > tracker.context_size  # some contexts were cut to the K nearest
+    np.testing.assert_array_equal(got > 0, want > 0)
+    np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_torchscript_and_eager_tracks_are_identical(ckpt):
+    seg = labelled_segment("ts", frames=15, objects=20, seed=15, fp_per_frame=10.0)
+    a, _ = track_segment(_tracker(ckpt, torchscript=True), seg)
+    b, _ = track_segment(_tracker(ckpt, torchscript=False), seg)
+    np.testing.assert_array_equal(a.object_ids, b.object_ids)
+    np.testing.assert_array_equal(a.boxes, b.boxes)
+    np.testing.assert_array_equal(a.speed, b.speed)

@@ -40,7 +40,7 @@ from sttrack.errors import InputError
 from sttrack.geometry.transforms import pose_yaw
 from sttrack.model.checkpoint import load_model
 from sttrack.model.features import WORLD_DIM, detection_features, states_to_world, world_records
-from sttrack.model.modules import STTModel
+from sttrack.model.modules import STTModel, inference_module
 from sttrack.tracking.association import assign
 from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
 from sttrack.tracking.kalman import flip_towards
@@ -75,6 +75,7 @@ class STTConfig(FrozenConfig):
         align_speed_mps: above this speed (vehicle, pedestrian, cyclist) the written heading is
             turned by 180 degrees where it points against the estimated velocity.
         threads: torch CPU threads (0: leave torch's setting).
+        torchscript: run the network through TorchScript (same results; False: eager mode).
         two_stage: SimpleTrack-style second association stage: tracks left unmatched by the
             first stage (detections with score >= ``high_score``) are matched, on the same TDI
             probabilities, to the detections with ``min_score <= score < high_score``; those
@@ -109,6 +110,7 @@ class STTConfig(FrozenConfig):
     box_smoothing_frames: int = 10
     align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
+    torchscript: bool = True
     two_stage: bool = False
     high_score: float = 0.5
     score_mode: str = "association"
@@ -148,6 +150,7 @@ class STTTracker:
         if self.config.threads:
             torch.set_num_threads(self.config.threads)
         self.model = model.eval()
+        self.inference = inference_module(model, self.config.torchscript)
         mc = model.config
         self.track_length = int(mc.track_length)
         self.context_size = int(mc.context_size)
@@ -214,25 +217,35 @@ class STTTracker:
         dt = t_now - self.tau_s
         s = self.state_w
         pred = s[:, :2] + s[:, 2:4] * dt + 0.5 * s[:, 4:6] * dt * dt
-        dist = np.hypot(pred[:, None, 0] - rec[None, :, 0], pred[:, None, 1] - rec[None, :, 1])
-        ok = (dist < self.radius) & (self.life.types[:, None] == types[None, :]) & usable[None, :]
-        active = np.flatnonzero(ok.any(axis=1))
-        if len(active) == 0:
+        dx = pred[:, None, 0] - rec[None, :, 0]
+        dy = pred[:, None, 1] - rec[None, :, 1]
+        # Squared distances with a margin pick the candidates; the exact test and the order use
+        # np.hypot on those few pairs only (hypot over all M x N pairs was ~10% of a step).
+        near = dx * dx + dy * dy < (self.radius * (1.0 + 1e-6)) ** 2
+        rows, cols = np.nonzero(near & (self.life.types[:, None] == types[None, :])
+                                & usable[None, :])
+        dist = np.hypot(dx[rows, cols], dy[rows, cols])
+        inside = dist < self.radius
+        rows, cols, dist = rows[inside], cols[inside], dist[inside]
+        if len(rows) == 0:
             return None
-        ok = ok[active]
-        k = min(self.context_size, int(ok.sum(axis=1).max()))
-        nearest = np.argsort(np.where(ok, dist[active], np.inf), axis=1, kind="stable")[:, :k]
-        valid = np.take_along_axis(ok, nearest, axis=1)
-        feats = detection_features(rec[nearest], app[nearest], np.full(nearest.shape, dt),
-                                   self.origin[active, None, :], cast(FloatArray, self.yaw_ref))
-        feats[~valid] = 0.0
+        # Each track's context: its K nearest candidates (ties: lower detection index first, as
+        # a stable sort of the row), packed as (track, slot) pairs; only the pairs are featurised.
+        order = np.lexsort((dist, rows))
+        rows, cols = rows[order], cols[order]
+        slot = np.arange(len(rows)) - np.searchsorted(rows, rows)
+        kept = slot < self.context_size
+        rows, cols, slot = rows[kept], cols[kept], slot[kept]
+        active, track = np.unique(rows, return_inverse=True)
+        feats = detection_features(rec[cols], app[cols], np.full(len(cols), dt),
+                                   self.origin[rows], cast(FloatArray, self.yaw_ref))
         with torch.inference_mode():
-            logits, _ = self.model.interact(self.query[active], torch.from_numpy(feats),
-                                            torch.from_numpy(valid))
+            logits = self.inference.association_logits(
+                self.query[active], torch.from_numpy(feats), torch.from_numpy(track),
+                torch.from_numpy(slot), int(slot.max()) + 1)
             prob = torch.sigmoid(logits).numpy().astype(np.float64)
         full = np.zeros((m, n))
-        rows = np.broadcast_to(active[:, None], nearest.shape)
-        full[rows[valid], nearest[valid]] = prob[valid]
+        full[rows, cols] = prob
         return full
 
     def _associate(self, prob: np.ndarray | None, types: np.ndarray, scores: np.ndarray,
@@ -297,9 +310,9 @@ class STTTracker:
                                    self.origin[:, None, :], cast(FloatArray, yaw_ref))
         feats[~valid] = 0.0
         with torch.inference_mode():
-            q = self.model.track_queries(torch.from_numpy(feats), torch.from_numpy(valid),
-                                         torch.from_numpy(dt.astype(np.float32)))
-            state_ref = self.model.decode_state(q).numpy().astype(np.float64)
+            q, state = self.inference(torch.from_numpy(feats), torch.from_numpy(valid),
+                                      torch.from_numpy(dt.astype(np.float32)))
+            state_ref = state.numpy().astype(np.float64)
         self.query = q
         self.state_w = states_to_world(state_ref, self.origin, cast(FloatArray, yaw_ref))
         if self.config.new_track_zero_motion:

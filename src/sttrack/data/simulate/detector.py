@@ -10,8 +10,9 @@ Works on the dense ``(T, A)`` grid of frames x objects of one segment. With ``g(
   toward the sensor (the visible faces) and toward the visible side (azimuth centroid offset);
 - partial views: Markov episodes (likelier under occlusion and with few points) in which the box
   covers only part of the object: it shrinks along the object's length and its centre jumps
-  toward the seen end, by a fraction of the length held for the episode — the abrupt centre steps
-  that make finite-difference motion estimates fail, while the detector's own velocity does not;
+  toward the seen end, by a fraction of the length that drifts slowly during the episode — the
+  abrupt centre steps that make finite-difference motion estimates fail, while the detector's own
+  velocity does not;
 - gait: the centre of a walking pedestrian oscillates along its heading at the step frequency
   (and sideways at half of it), as limbs move the point cloud's extent;
 - size: per-object multiplicative bias + white noise, shrunk under occlusion;
@@ -390,10 +391,10 @@ def _partial_and_gait(rng: np.random.Generator, grid: ObjectGrid, p: DetectorPro
 
     Episodes start with ``partial_start_prob * (1 + partial_points_ref / (n + 1) + 3 occlusion)``
     per frame; the signed fraction of the length cut away is ``partial_frac_sigma`` times a slowly
-    varying unit AR(1) (so it is nearly constant within an episode), clipped to +-0.6. Gait: a
-    walking pedestrian's centre moves by ``A sin(phase)`` along its heading and
-    ``A/2 sin(phase/2)`` across it, the phase advancing at ``gait_hz_per_mps * speed`` Hz (capped
-    at 2.2 Hz) from a random start.
+    varying unit AR(1) (tau = 30 frames: the centre jumps when an episode starts, then drifts),
+    clipped to +-0.6. Gait: a walking pedestrian's centre moves by ``A sin(phase)`` along its
+    heading and ``A/2 sin(phase/2)`` across it, the phase advancing at ``gait_hz_per_mps * speed``
+    Hz (capped at 2.2 Hz) from a random start.
     """
     frames, n_obj = grid.labelled.shape
     cls_obj = grid.cls

@@ -350,7 +350,7 @@ def giou_3d_pairs(a: FloatArray, b: FloatArray, ii: np.ndarray, jj: np.ndarray) 
 
 @numba.njit(cache=True)
 def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
-                max_dist: np.ndarray, giou_min: np.ndarray
+                max_dist: np.ndarray, giou_min: np.ndarray, det_ok: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m = a.shape[0]
     n = b.shape[0]
@@ -381,7 +381,7 @@ def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
         row_n = 0
         for k in range(lo, hi):
             j = order[k]
-            if ta[i] != tb[j]:
+            if ta[i] != tb[j] or not det_ok[j]:
                 continue
             dx = a[i, 0] - b[j, 0]
             dy = a[i, 1] - b[j, 1]
@@ -440,6 +440,7 @@ def giou_pairs(
     det_types: np.ndarray,
     max_center_dist: FloatArray,
     giou_min: FloatArray | None = None,
+    det_ok: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The candidate pairs of :func:`giou_cost` as a sparse list (its finite entries).
 
@@ -450,6 +451,7 @@ def giou_pairs(
         det_types: (N,) types.
         max_center_dist: (M,) per-track BEV centre-distance prefilter in metres.
         giou_min: (M,) the gate each track will apply (see :func:`giou_cost`).
+        det_ok: (N,) bool, the detections to pair (default: all).
 
     Returns:
         (K,) track indices, (K,) detection indices and (K,) costs ``1 - GIoU3D`` of the same-type
@@ -461,9 +463,10 @@ def giou_pairs(
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     return _giou_pairs(np.ascontiguousarray(track_boxes, np.float64),
                        np.ascontiguousarray(det_boxes, np.float64),
-                       np.asarray(track_types, np.int64), np.asarray(det_types, np.int64),
+                       np.asarray(track_types), np.asarray(det_types),
                        np.asarray(max_center_dist, np.float64),
-                       np.full(m, -1.0) if giou_min is None else np.asarray(giou_min, np.float64))
+                       np.full(m, -1.0) if giou_min is None else np.asarray(giou_min, np.float64),
+                       np.ones(n, np.bool_) if det_ok is None else np.asarray(det_ok, np.bool_))
 
 
 def giou_cost(

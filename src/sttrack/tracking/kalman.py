@@ -764,6 +764,9 @@ class KalmanTracker:
             "mahalanobis_max", "smooth_size", "smooth_yaw", "align_speed")}
         self._update_tables = np.stack([self._lookup[f] for f in (
             "r_pos", "r_yaw", "smooth_size", "smooth_yaw")])  # the rows _update_tracks reads
+        # admissible iff cost <= gate: 1 - GIoU <= 1 - giou_min, or d² <= mahalanobis_max
+        self._gate = (1.0 - self._lookup["giou_min"]
+                      if c.association is AssociationMetric.GIOU else self._lookup["mahalanobis_max"])
         self._birth_tables = np.stack([self._lookup[f] for f in (
             "r_pos", "r_yaw", "p0_vel", "p0_omega", "p0_acc")])  # the rows _with_births reads
         self.life = Lifecycle(c.lifecycle)
@@ -824,40 +827,43 @@ class KalmanTracker:
 
     # -- association --------------------------------------------------------------------------
 
-    def _pairs(self, det: WorldDetections, det_idx: np.ndarray
+    def _pairs(self, det: WorldDetections, usable: np.ndarray
                ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], FloatArray]:
-        """Candidate (track, detection) pairs against detections ``det_idx``, and (M,) gates.
+        """Candidate (track, detection) pairs with the ``usable`` detections, and (M,) gates.
 
-        The pairs are row-major ``(track, column of det_idx, cost)`` lists
+        The pairs are row-major ``(track, detection, cost)`` lists
         (:func:`~sttrack.tracking.association.assign_pairs`); with GIoU only the few pairs near
         each track are ever computed, so no (M, N) matrix is built.
         """
         types = self.life.types
         if self.config.association is AssociationMetric.GIOU:
-            pairs = giou_pairs(self._boxes(), det.boxes[det_idx], types, det.types[det_idx],
-                               self._lookup["max_dist"][types], self._lookup["giou_min"][types])
-            return pairs, 1.0 - self._lookup["giou_min"][types]
-        cost = mahalanobis_cost(self._innovation_cov(), self._xy(), det.boxes[det_idx, :2],
-                                types, det.types[det_idx])
-        ii, jj = np.nonzero(np.isfinite(cost))  # row-major
-        return (ii, jj, cost[ii, jj]), self._lookup["mahalanobis_max"][types]
+            pairs = giou_pairs(self._boxes(), det.boxes, types, det.types,
+                               self._lookup["max_dist"][types], self._lookup["giou_min"][types],
+                               usable)
+            return pairs, self._gate[types]
+        cost = mahalanobis_cost(self._innovation_cov(), self._xy(), det.boxes[:, :2], types,
+                                det.types)
+        ii, jj = np.nonzero(np.isfinite(cost) & usable)  # row-major
+        return (ii, jj, cost[ii, jj]), self._gate[types]
 
     def _associate(self, det: WorldDetections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Two-stage association; returns matched tracks, their detections, unmatched high dets."""
         c = self.config
-        usable = np.flatnonzero(det.scores >= c.low_score)
+        usable = det.scores >= c.low_score
+        high = det.scores >= c.high_score  # within usable: low_score <= high_score
         pairs, gate = self._pairs(det, usable)  # one list of pairs serves both stages
-        track_types, det_types = self.life.types, det.types[usable]
-        is_high = det.scores[usable] >= c.high_score
-        every_track = np.ones(len(track_types), bool)
-        tracks, cols = assign_pairs(pairs, track_types, det_types, gate, every_track, is_high)
-        new = is_high.copy()
-        new[cols] = False
-        if c.two_stage and len(tracks) < len(track_types) and not is_high.all():
-            every_track[tracks] = False  # now: the tracks left by stage 1
-            t2, c2 = assign_pairs(pairs, track_types, det_types, gate, every_track, ~is_high)
-            tracks, cols = np.concatenate([tracks, t2]), np.concatenate([cols, c2])
-        return tracks, usable[cols], usable[new]
+        types = self.life.types
+        every_track = np.ones(len(types), bool)
+        tracks, dets = assign_pairs(pairs, types, det.types, gate, every_track, high)
+        new = high.copy()
+        new[dets] = False
+        if c.two_stage and len(tracks) < len(types):
+            low = usable & ~high
+            if low.any():
+                every_track[tracks] = False  # now: the tracks left by stage 1
+                t2, d2 = assign_pairs(pairs, types, det.types, gate, every_track, low)
+                tracks, dets = np.concatenate([tracks, t2]), np.concatenate([dets, d2])
+        return tracks, dets, np.flatnonzero(new)
 
     # -- update -------------------------------------------------------------------------------
 

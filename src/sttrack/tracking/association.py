@@ -7,6 +7,12 @@ pair (a pair with cost above its gate, or of different types, can never match) a
 returns only admissible pairs. Every pair the solver picks that is not admissible is dropped, so
 the result is the optimal assignment among admissible pairs with non-admissible costs set to a
 large constant (a track may stay unmatched rather than take a gated-out detection).
+
+:func:`assign_pairs` solves the same problem from a sparse, row-major list of candidate pairs
+(what :func:`giou_pairs` computes: only pairs within a centre distance), restricted to some tracks
+and detections — the KF's two stages share one list and never build an ``(M, N)`` matrix. Both
+go through one core (admissible pairs -> isolated pairs + one Hungarian sub-problem), so they
+give the same pairs.
 """
 
 from __future__ import annotations

@@ -83,3 +83,23 @@ def test_states_round_trip():
     ref = F.states_to_reference(s, origin, yaw)
     np.testing.assert_allclose(F.states_to_world(ref, origin, yaw), s, atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(ref[:, 2:4], axis=1), np.linalg.norm(s[:, 2:4], axis=1))
+
+
+def test_frame_free_columns_and_per_frame_completion():
+    rng = np.random.default_rng(4)
+    rec = _records(12, rng).reshape(3, 4, -1)
+    rec[0, 1, 7:9] = np.nan  # no detector motion
+    app = rng.normal(size=(3, 4, 5)).astype(np.float32)
+    app[1, 2] = np.nan  # no appearance
+    static = F.frame_free_features(rec, app)
+    frames = [(rng.normal(size=(3, 4)), rng.normal(size=(3, 1, 3)) * 50, rng.uniform(-3, 3))
+              for _ in range(2)]
+    full = [F.detection_features(rec, app, *f) for f in frames]
+    fixed = np.r_[3:6, 14:F.BASE_DIM + 5]
+    for f, want in zip(frames, full, strict=True):
+        np.testing.assert_array_equal(want[..., fixed], static[..., fixed])
+        out = static.copy()
+        out[..., np.setdiff1d(np.arange(F.BASE_DIM + 5), fixed)] = np.nan  # must all be written
+        F.write_frame_features(out, rec, *f)
+        np.testing.assert_array_equal(out, want)
+    assert not np.array_equal(full[0], full[1])

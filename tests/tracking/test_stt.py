@@ -308,7 +308,7 @@ def _padded_probabilities(tracker, rec, app, types, usable, t_now):
 
 @pytest.mark.parametrize("script", [False, True], ids=["eager", "torchscript"])
 def test_packed_context_probabilities_match_padded_interact(ckpt, script):
-    from sttrack.model.features import world_records
+    from sttrack.model.features import frame_free_features, world_records
     from sttrack.tracking.base import detections_in_world
 
     seg = labelled_segment("dense", frames=6, objects=60, seed=14, fp_per_frame=40.0,
@@ -324,7 +324,7 @@ def test_packed_context_probabilities_match_padded_interact(ckpt, script):
     usable = det.scores >= tracker.config.min_score
     t_now = (f.timestamp_micros - tracker.first_micros) * 1e-6
     want, most = _padded_probabilities(tracker, rec, app, det.types, usable, t_now)
-    got = tracker._probabilities(rec, app, det.types, usable, t_now)
+    got = tracker._probabilities(rec, frame_free_features(rec, app), det.types, usable, t_now)
     assert most > tracker.context_size  # some contexts were cut to the K nearest
     np.testing.assert_array_equal(got > 0, want > 0)
     np.testing.assert_allclose(got, want, atol=1e-6)

@@ -117,22 +117,65 @@ def detection_features(
     Returns:
         (..., BASE_DIM + F) float32 features.
     """
+    out = frame_free_features(records, appearance)
+    write_frame_features(out, records, dt_s, origin_world, yaw_ref_rad)
+    return out
+
+
+def frame_free_features(records: FloatArray, appearance: np.ndarray) -> Float32Array:
+    """The columns of :func:`detection_features` that depend on the detection alone.
+
+    Log size, score, type, appearance and its flag; the other columns are 0. They are the same in
+    every frame, so the online tracker computes them once per detection and completes them each
+    frame with :func:`write_frame_features`.
+
+    Args:
+        records: (..., 13) world-frame detection records from :func:`world_records`.
+        appearance: (..., F) embeddings, NaN rows where absent (F may be 0).
+
+    Returns:
+        (..., BASE_DIM + F) float32 features.
+    """
     records = np.asarray(records, np.float64)
     shape = records.shape[:-1]
     appearance = np.asarray(appearance, np.float32)
     f = appearance.shape[-1]
-    out = np.empty((*shape, BASE_DIM + f), np.float32)  # every column is written below
+    out = np.zeros((*shape, BASE_DIM + f), np.float32)
+    out[..., 3:6] = np.log(np.maximum(records[..., 3:6], 1e-3))
+    out[..., 14] = records[..., 12]
+    types = np.clip(records[..., 11].astype(np.int64), 0, NUM_TYPES - 1)
+    out[..., 15:20] = np.arange(NUM_TYPES) == types[..., None]
+    if f:
+        present = np.isfinite(appearance).all(axis=-1)
+        out[..., COL_APPEARANCE_FLAG] = present
+        out[..., BASE_DIM:] = np.where(present[..., None], appearance, 0.0)
+    return out
+
+
+def write_frame_features(out: Float32Array, records: FloatArray, dt_s: FloatArray,
+                         origin_world: FloatArray, yaw_ref_rad: FloatArray) -> None:
+    """Writes the reference-frame and time columns of :func:`detection_features` into ``out``.
+
+    Position, heading, detector motion and its flag, time offset; the other columns are left.
+
+    Args:
+        out: (..., BASE_DIM + F) features to complete, e.g. from :func:`frame_free_features`.
+        records: (..., 13) world-frame detection records.
+        dt_s: (...) detection time minus the query time, seconds.
+        origin_world: (..., 3) world position of each track's reference point.
+        yaw_ref_rad: (...) world yaw of the reference frame's x axis.
+    """
+    records = np.asarray(records, np.float64)
     # World -> reference frame: rotate by -yaw_ref, (x, y) -> (c x + s y, c y - s x).
     c, s = np.cos(yaw_ref_rad), np.sin(yaw_ref_rad)
     rel = records[..., 0:3] - origin_world
     out[..., 0] = (c * rel[..., 0] + s * rel[..., 1]) / POS_SCALE_M
     out[..., 1] = (c * rel[..., 1] - s * rel[..., 0]) / POS_SCALE_M
     out[..., 2] = rel[..., 2] / POS_SCALE_M
-    out[..., 3:6] = np.log(np.maximum(records[..., 3:6], 1e-3))
     heading = records[..., 6] - yaw_ref_rad
     out[..., 6] = np.sin(heading)
     out[..., 7] = np.cos(heading)
-    motion = np.empty((*shape, 4))  # speed, accel in the frame; NaN where the detector gave none
+    motion = np.empty((*out.shape[:-1], 4))  # speed, accel in the frame; NaN where absent
     motion[..., 0] = c * records[..., 7] + s * records[..., 8]
     motion[..., 1] = c * records[..., 8] - s * records[..., 7]
     motion[..., 2] = c * records[..., 9] + s * records[..., 10]
@@ -143,13 +186,6 @@ def detection_features(
     out[..., 8:10] = motion[..., 0:2] / VEL_SCALE_MPS
     out[..., 10:12] = motion[..., 2:4] / ACC_SCALE_MPS2
     out[..., COL_DT] = dt_s
-    out[..., 14] = records[..., 12]
-    types = np.clip(records[..., 11].astype(np.int64), 0, NUM_TYPES - 1)
-    out[..., 15:20] = np.arange(NUM_TYPES) == types[..., None]
-    present = np.isfinite(appearance).all(axis=-1) if f else np.zeros(shape, bool)
-    out[..., COL_APPEARANCE_FLAG] = present
-    out[..., BASE_DIM:] = np.where(present[..., None], appearance, 0.0)
-    return out
 
 
 def drop_optional(features: Float32Array, drop_appearance: np.ndarray,

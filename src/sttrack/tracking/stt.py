@@ -8,6 +8,8 @@ Per frame t, batched over all M live tracks (no per-track Python loop):
 2. **TDI.** One batched call: every track's cached query cross-attends to its context detections
    (features from :func:`sttrack.model.features.detection_features`, in the track's reference
    frame of the previous frame — exactly as in training) and gives association probabilities.
+   The features' frame-free columns are computed once per detection and kept with the track
+   histories; each frame writes only the reference-frame columns.
 3. **Assignment.** The probabilities fill an (M, N) matrix (zero outside the contexts); a
    class-gated Hungarian assignment (:func:`sttrack.tracking.association.assign`) on
    ``1 - probability`` keeps pairs above ``assoc_threshold``.
@@ -23,6 +25,10 @@ Tracking runs in the world frame (:func:`sttrack.tracking.base.detections_in_wor
 :func:`sttrack.tracking.base.tracks_table` writes vehicle-frame boxes and motion. The written box
 takes x, y from the state, and z, size and heading axis averaged over the track's last few
 detections (the heading turned toward the estimated velocity for moving tracks).
+
+The network runs through :class:`sttrack.model.modules.STTInference` (the training forward's math
+rearranged for small batches: only valid (track, context detection) pairs are packed into TDI;
+TorchScript unless ``torchscript = false``).
 """
 
 from __future__ import annotations
@@ -39,7 +45,14 @@ from sttrack.data.io import BoxTable, Frame
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import pose_yaw
 from sttrack.model.checkpoint import load_model
-from sttrack.model.features import WORLD_DIM, detection_features, states_to_world, world_records
+from sttrack.model.features import (
+    WORLD_DIM,
+    feature_dim,
+    frame_free_features,
+    states_to_world,
+    world_records,
+    write_frame_features,
+)
 from sttrack.model.modules import STTModel, inference_module
 from sttrack.tracking.association import assign
 from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
@@ -186,7 +199,8 @@ class STTTracker:
         t, f = self.track_length, self.appearance_dim
         self.life.reset()
         self.hist_rec = np.zeros((0, t, WORLD_DIM))
-        self.hist_app = np.zeros((0, t, f), np.float32)
+        # The frame-free feature columns of each history detection (computed once per detection).
+        self.hist_static = np.zeros((0, t, feature_dim(f)), np.float32)
         self.hist_time = np.zeros((0, t))
         self.hist_valid = np.zeros((0, t), bool)
         self.size = np.zeros((0, 3))
@@ -208,7 +222,7 @@ class STTTracker:
                              "run without them", column="features")
         return features.astype(np.float32)
 
-    def _probabilities(self, rec: np.ndarray, app: np.ndarray, types: np.ndarray,
+    def _probabilities(self, rec: np.ndarray, static: np.ndarray, types: np.ndarray,
                        usable: np.ndarray, t_now: float) -> np.ndarray | None:
         """(M, N) TDI association probabilities (0 outside each track's context), or None."""
         m, n = len(self.life), len(rec)
@@ -237,8 +251,9 @@ class STTTracker:
         kept = slot < self.context_size
         rows, cols, slot = rows[kept], cols[kept], slot[kept]
         active, track = np.unique(rows, return_inverse=True)
-        feats = detection_features(rec[cols], app[cols], np.full(len(cols), dt),
-                                   self.origin[rows], cast(FloatArray, self.yaw_ref))
+        feats = static[cols]
+        write_frame_features(feats, rec[cols], np.full(len(cols), dt), self.origin[rows],
+                             cast(FloatArray, self.yaw_ref))
         with torch.inference_mode():
             logits = self.inference.association_logits(
                 self.query[active], torch.from_numpy(feats), torch.from_numpy(track),
@@ -290,7 +305,7 @@ class STTTracker:
         return np.flatnonzero(free)
 
     def _keep(self, mask: np.ndarray) -> None:
-        for name in ("hist_rec", "hist_app", "hist_time", "hist_valid", "size"):
+        for name in ("hist_rec", "hist_static", "hist_time", "hist_valid", "size"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
@@ -306,8 +321,9 @@ class STTTracker:
         valid = self.hist_valid[:, :t_eff]
         self.origin = self.hist_rec[:, 0, :3].copy()
         dt = np.where(valid, self.hist_time[:, :t_eff] - t_now, 0.0)
-        feats = detection_features(self.hist_rec[:, :t_eff], self.hist_app[:, :t_eff], dt,
-                                   self.origin[:, None, :], cast(FloatArray, yaw_ref))
+        feats = self.hist_static[:, :t_eff].copy()
+        write_frame_features(feats, self.hist_rec[:, :t_eff], dt, self.origin[:, None, :],
+                             cast(FloatArray, yaw_ref))
         feats[~valid] = 0.0
         with torch.inference_mode():
             q, state = self.inference(torch.from_numpy(feats), torch.from_numpy(valid),
@@ -365,10 +381,10 @@ class STTTracker:
         det = detections_in_world(frame)
         n = len(det)
         rec = world_records(det.boxes, det.speed, det.accel, det.types, det.scores)
-        app = self._appearance(det.features, n)
+        static = frame_free_features(rec, self._appearance(det.features, n))
         usable = det.scores >= self.config.min_score
 
-        prob = self._probabilities(rec, app, det.types, usable, t_now)
+        prob = self._probabilities(rec, static, det.types, usable, t_now)
         ti, di = self._associate(prob, det.types, det.scores, usable)
         new = self._births(rec, det.types, det.scores, usable, prob, di)
         track_scores = det.scores[di]
@@ -376,7 +392,7 @@ class STTTracker:
             track_scores = track_scores * prob[ti, di]
         self.life.update(ti, track_scores)
         if len(ti):
-            for name, value in (("hist_rec", rec[di]), ("hist_app", app[di]),
+            for name, value in (("hist_rec", rec[di]), ("hist_static", static[di]),
                                 ("hist_time", np.full(len(di), t_now)),
                                 ("hist_valid", np.ones(len(di), bool))):
                 arr = getattr(self, name)
@@ -389,17 +405,17 @@ class STTTracker:
 
         if len(new):
             self.life.birth(det.types[new], det.scores[new])
-            b, t, f = len(new), self.track_length, self.appearance_dim
+            b, t = len(new), self.track_length
             hist_rec = np.zeros((b, t, WORLD_DIM))
             hist_rec[:, 0] = rec[new]
-            hist_app = np.zeros((b, t, f), np.float32)
-            hist_app[:, 0] = app[new]
+            hist_static = np.zeros((b, t, static.shape[1]), np.float32)
+            hist_static[:, 0] = static[new]
             hist_time = np.zeros((b, t))
             hist_time[:, 0] = t_now
             hist_valid = np.zeros((b, t), bool)
             hist_valid[:, 0] = True
             self.hist_rec = np.concatenate([self.hist_rec, hist_rec])
-            self.hist_app = np.concatenate([self.hist_app, hist_app])
+            self.hist_static = np.concatenate([self.hist_static, hist_static])
             self.hist_time = np.concatenate([self.hist_time, hist_time])
             self.hist_valid = np.concatenate([self.hist_valid, hist_valid])
             self.size = np.concatenate([self.size, rec[new, 3:6]])

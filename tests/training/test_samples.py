@@ -151,3 +151,59 @@ def test_empty_segment_yields_no_samples():
                     BoxTable.empty(TableKind.DETECTIONS), seg.labels)
     s = build_samples(empty, SampleConfig())
     assert len(s) == 0
+
+
+def _ghost_segment():
+    """Car 'a' static at world (20, 0), detected in all 6 frames; an unlabelled 'ghost' car at
+    (20, 2.5) detected at frames 1, 2, 3 (a persistent false positive)."""
+    n = 6
+    ts = 1_000_000 + 100_000 * np.arange(n)
+    poses = np.stack([make_pose(1.0 * i, 0.0, 0.0) for i in range(n)])
+    lab_t, lab_b, det_t, det_b = [], [], [], []
+    for i in range(n):
+        vfw = inverse_pose(poses[i])
+        car = transform_boxes(vfw, np.array([[20.0, 0.0, 1.0, *CAR, 0.0]]))[0]
+        lab_t.append(ts[i])
+        lab_b.append(car)
+        det_t.append(ts[i])
+        det_b.append(car)
+        if 1 <= i <= 3:
+            det_t.append(ts[i])
+            det_b.append(transform_boxes(vfw, np.array([[20.0, 2.5, 1.0, *CAR, 0.0]]))[0])
+    labels = BoxTable.from_columns(TableKind.LABELS, lab_t, np.array(lab_b), [1] * n,
+                                   speed=np.zeros((n, 2)), accel=np.zeros((n, 2)),
+                                   object_ids=["a"] * n, num_lidar_points=np.full(n, 50))
+    k = len(det_t)
+    dets = BoxTable.from_columns(TableKind.DETECTIONS, det_t, np.array(det_b), [1] * k,
+                                 scores=np.full(k, 0.6), speed=np.zeros((k, 2)),
+                                 accel=np.zeros((k, 2)))
+    return Segment("ghost", ts, poses, dets, labels)
+
+
+def test_false_positive_chains_become_false_tracks():
+    seg = _ghost_segment()
+    cfg = SampleConfig(track_length=3, context_size=4, max_gap_frames=2)
+    s = build_samples(seg, cfg)
+    false = np.isnan(s.target_t[:, 0])
+    assert (~false).sum() == 5 and false.sum() == 3  # car at t = 1..5; ghost at t = 2, 3, 4
+    ghost_rows = np.flatnonzero(np.abs(seg.detections.boxes[:, 1] - 2.5) < 1e-6)
+    hist_frames = [[_det_frame(seg, r) if r >= 0 else -1 for r in row] for row in s.hist[false]]
+    assert hist_frames == [[1, -1, -1], [2, 1, -1], [3, 2, 1]]
+    assert np.isin(s.hist[false][s.hist[false] >= 0], ghost_rows).all()
+    assert np.isnan(s.target_prev[false]).all()
+    # t = 2, 3: the ghost's own next detection is the positive, the real car's detection (2.5 m
+    # away) a negative; t = 4 (the ghost ended): nothing is its detection.
+    labels, ctx = s.ctx_label[false], s.ctx[false]
+    assert labels.sum(axis=1).tolist() == [1, 1, 0]
+    for j in range(2):
+        assert np.isin(ctx[j][labels[j]], ghost_rows).all()
+        others = ctx[j][(ctx[j] >= 0) & ~labels[j]]
+        assert len(others) == 1 and not np.isin(others, ghost_rows).any()
+    assert (ctx[2] >= 0).sum() == 1 and not np.isin(ctx[2][ctx[2] >= 0], ghost_rows).any()
+    # the gt samples do not change, and the option turns it off
+    off = build_samples(seg, cfg.replace(false_tracks=False))
+    assert len(off) == 5
+    np.testing.assert_array_equal(off.hist, s.hist[~false])
+    np.testing.assert_array_equal(off.ctx_label, s.ctx_label[~false])
+    batch = make_batch(s, np.arange(len(s)))
+    assert np.isnan(batch["target_t"][false]).all() and np.isfinite(batch["target_t"][~false]).all()

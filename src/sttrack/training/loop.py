@@ -253,12 +253,19 @@ def evaluate(model: STTModel, samples: SampleSet, config: TrainConfig, device: t
             "vel_err_mps": torch.nan_to_num(err[:, 1]).sum().item(),
             "acc_err_mps2": torch.nan_to_num(err[:, 2]).sum().item(),
             "vel_prev_err_mps": torch.nan_to_num(err_prev[:, 1]).sum().item(),
+            "_n_state": torch.isfinite(err[:, 1]).sum().item(),
+            "_n_state_prev": torch.isfinite(err_prev[:, 1]).sum().item(),
         }
         for k, v in values.items():
             sums[k] = sums.get(k, 0.0) + v
         n_total += n
     model.train(was_training)
-    metrics = {k: v / max(n_total, 1) for k, v in sums.items()}
+    # state errors average over the samples with a target (false tracks and rows without a box
+    # at t-1 have none), everything else over all samples
+    n_state, n_prev = sums.pop("_n_state", 0.0), sums.pop("_n_state_prev", 0.0)
+    per = {"pos_err_m": n_state, "vel_err_mps": n_state, "acc_err_mps2": n_state,
+           "vel_prev_err_mps": n_prev}
+    metrics = {k: v / max(per.get(k, n_total), 1) for k, v in sums.items()}
     lc = config.loss
     metrics["loss"] = (lc.assoc_weight * metrics.get("assoc", 0.0)
                        + lc.state_t_weight * metrics.get("state_t", 0.0)

@@ -51,7 +51,7 @@ from sttrack.tracking.association import assign
 from sttrack.tracking.base import valid_detections
 from sttrack.types import FloatArray, FrozenConfig, ObjectType
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +68,14 @@ class SampleConfig(FrozenConfig):
         match_min_iou: IoU gate of the ``iou`` matcher.
         frame_stride: use every n-th frame as a sample time t.
         same_type_context: only detections of the track's type enter its context.
+        false_tracks: also sample tracks of false positives: chains of detections the matcher
+            left unmatched (ghosts, duplicates, clutter that happens to line up), linked frame to
+            frame. Their context detections are all labelled 0 except the chain's own next
+            detection, and they have no state targets, so the model learns that a false track's
+            query must not take a real object's detection (and that it ends).
+        false_link_m: a chain continues with an unmatched detection of the same type within this
+            distance (vehicle, pedestrian, cyclist) of its last detection moved by that
+            detection's own velocity estimate, at most ``max_gap_frames`` frames later.
     """
 
     track_length: int = 10
@@ -79,6 +87,8 @@ class SampleConfig(FrozenConfig):
     match_min_iou: float = 0.1
     frame_stride: int = 1
     same_type_context: bool = True
+    false_tracks: bool = True
+    false_link_m: tuple[float, float, float] = (1.0, 0.5, 0.75)
 
     def __post_init__(self) -> None:
         if self.matcher not in ("center", "iou"):
@@ -315,14 +325,120 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
         width = nearest.shape[1]
         ctx[rows, :width] = np.where(picked, di[nearest], -1)
     ctx_label = (ctx >= 0) & (ctx == own[:, None])
+    target_t = gt_state[lab_t]
+    types = labels.types[lab_t].astype(np.int8)
+    tau_s, t_s, yaw_ref = time_s[t - 1], time_s[t], ego_yaw[t - 1]
+
+    if config.false_tracks:
+        matched = np.zeros(len(det), bool)
+        matched[det_of_label[det_of_label >= 0]] = True
+        f_hist, f_ctx, f_own, f_t = _false_track_samples(
+            det_frame, det_boxes_w, det_speed_w, det.types, usable & ~matched, time_s, config)
+        if len(f_t):
+            f_label = (f_ctx >= 0) & (f_ctx == f_own[:, None])
+            nan6 = np.full((len(f_t), 6), np.nan)
+            hist = np.concatenate([hist, f_hist])
+            ctx = np.concatenate([ctx, f_ctx])
+            ctx_label = np.concatenate([ctx_label, f_label])
+            target_t = np.concatenate([target_t, nan6])
+            target_prev = np.concatenate([target_prev, nan6])
+            types = np.concatenate([types, det.types[f_hist[:, 0]].astype(np.int8)])
+            tau_s = np.concatenate([tau_s, time_s[f_t - 1]])
+            t_s = np.concatenate([t_s, time_s[f_t]])
+            yaw_ref = np.concatenate([yaw_ref, ego_yaw[f_t - 1]])
 
     return SampleSet(
         records=records, appearance=appearance, det_time_s=det_time,
         hist=hist, ctx=ctx, ctx_label=ctx_label,
-        tau_s=time_s[t - 1], t_s=time_s[t], yaw_ref=ego_yaw[t - 1],
-        target_t=gt_state[lab_t], target_prev=target_prev,
-        types=labels.types[lab_t].astype(np.int8),
+        tau_s=tau_s, t_s=t_s, yaw_ref=yaw_ref,
+        target_t=target_t, target_prev=target_prev, types=types,
     )
+
+
+def _false_track_samples(det_frame: np.ndarray, boxes_w: FloatArray, speed_w: FloatArray,
+                         types: np.ndarray, free: np.ndarray, time_s: FloatArray,
+                         config: SampleConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                        np.ndarray]:
+    """Samples of chains of unmatched detections (``SampleConfig.false_tracks``).
+
+    Chains are linked frame by frame by a gated same-type assignment on the world-frame distance
+    between a chain's last detection moved by its own velocity estimate and the new detection.
+    Every chain detection after the first is a sample time t (the chain's earlier detections are
+    the history, the detection at t its own); so is the frame after the chain's last detection
+    (no own detection: all context labels 0). Contexts are the same-type detections of frame t
+    within ``context_radius_m`` of the chain's position at t (its own detection, or its last one
+    moved by its velocity), nearest first.
+
+    Returns:
+        (S, T) history rows, (S, K) context rows, (S,) own detection row (-1: none), (S,) frames t.
+    """
+    t_len, k = config.track_length, config.context_size
+    n_frames = len(time_s)
+    gates = np.full(max(int(t) for t in ObjectType) + 1, config.false_link_m[0])
+    gates[int(ObjectType.PEDESTRIAN)] = config.false_link_m[1]
+    gates[int(ObjectType.CYCLIST)] = config.false_link_m[2]
+    bounds = np.searchsorted(det_frame, np.arange(n_frames + 1))
+    chain_of = np.full(len(det_frame), -1, np.int64)
+    last_row: list[int] = []  # per chain: its latest detection row
+    for f in range(n_frames):
+        rows = np.arange(bounds[f], bounds[f + 1])
+        rows = rows[free[rows]]
+        if len(rows) == 0:
+            continue
+        live = [c for c, r in enumerate(last_row)
+                if 0 < f - det_frame[r] <= config.max_gap_frames + 1]
+        if live:
+            lr = np.asarray([last_row[c] for c in live])
+            dt = (time_s[f] - time_s[det_frame[lr]])[:, None]
+            px = boxes_w[lr, 0][:, None] + speed_w[lr, 0][:, None] * dt
+            py = boxes_w[lr, 1][:, None] + speed_w[lr, 1][:, None] * dt
+            cost = np.hypot(px - boxes_w[rows, 0][None, :], py - boxes_w[rows, 1][None, :])
+            a = assign(cost, types[lr], types[rows], gates[types[lr].astype(np.int64)][:, None])
+            for ci, di in zip(a.tracks, a.detections, strict=True):
+                chain_of[rows[di]] = live[ci]
+                last_row[live[ci]] = int(rows[di])
+        for r in rows[chain_of[rows] < 0]:
+            chain_of[r] = len(last_row)
+            last_row.append(int(r))
+    empty = (np.zeros((0, t_len), np.int64), np.zeros((0, k), np.int64), np.zeros(0, np.int64),
+             np.zeros(0, np.int64))
+    in_chain = np.nonzero(chain_of >= 0)[0]
+    if len(in_chain) == 0:
+        return empty
+    order = in_chain[np.lexsort((det_frame[in_chain], chain_of[in_chain]))]
+    chains = chain_of[order]
+    first = np.r_[True, chains[1:] != chains[:-1]]
+    last = np.r_[chains[1:] != chains[:-1], True]
+    # samples with an own detection: every chain detection but the first
+    pos_with = np.nonzero(~first)[0]
+    # the frame after each chain's last detection (a chain of >= 2 detections only)
+    pos_end = np.nonzero(last & ~first)[0]
+    pos_end = pos_end[det_frame[order[pos_end]] + 1 < n_frames]
+    latest = np.concatenate([pos_with - 1, pos_end])
+    own = np.concatenate([order[pos_with], np.full(len(pos_end), -1, np.int64)])
+    t = np.concatenate([det_frame[order[pos_with]], det_frame[order[pos_end]] + 1])
+    if len(t) == 0:
+        return empty
+    start = np.searchsorted(chains, chains[latest])  # first position of each sample's chain
+    pos = latest[:, None] - np.arange(t_len)[None, :]
+    ok = pos >= start[:, None]
+    hist = np.where(ok, order[np.where(ok, pos, 0)], -1)
+    ref = hist[:, 0]
+    dt = time_s[t] - time_s[det_frame[ref]]
+    centre = np.where((own >= 0)[:, None], boxes_w[np.maximum(own, 0), :2],
+                      boxes_w[ref, :2] + speed_w[ref] * dt[:, None])
+    ctx = np.full((len(t), k), -1, np.int64)
+    for j in range(len(t)):
+        rows = np.arange(bounds[t[j]], bounds[t[j] + 1])
+        d = np.hypot(boxes_w[rows, 0] - centre[j, 0], boxes_w[rows, 1] - centre[j, 1])
+        okc = d < config.context_radius_m
+        if config.same_type_context:
+            okc &= types[rows] == types[ref[j]]
+        rows, d = rows[okc], d[okc]
+        pick = rows[np.argsort(d, kind="stable")[:k]]
+        ctx[j, :len(pick)] = pick
+    keep = (ctx >= 0).any(axis=1)  # (an own detection is always in its context)
+    return hist[keep], ctx[keep], own[keep], t[keep]
 
 
 def make_batch(samples: SampleSet, index: np.ndarray, drop_appearance: np.ndarray | None = None,

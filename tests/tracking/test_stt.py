@@ -324,7 +324,10 @@ def test_packed_context_probabilities_match_padded_interact(ckpt, script):
     usable = det.scores >= tracker.config.min_score
     t_now = (f.timestamp_micros - tracker.first_micros) * 1e-6
     want, most = _padded_probabilities(tracker, rec, app, det.types, usable, t_now)
-    got = tracker._probabilities(rec, frame_free_features(rec, app), det.types, usable, t_now)
+    got, rows, cols = tracker._probabilities(rec, frame_free_features(rec, app), det.types,
+                                             usable, t_now)
+    np.testing.assert_array_equal(np.lexsort((cols, rows)), np.arange(len(rows)))  # row-major
+    np.testing.assert_array_equal(np.flatnonzero(got), rows * got.shape[1] + cols)
     assert most > tracker.context_size  # some contexts were cut to the K nearest
     np.testing.assert_array_equal(got > 0, want > 0)
     np.testing.assert_allclose(got, want, atol=1e-6)

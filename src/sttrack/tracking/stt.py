@@ -54,7 +54,7 @@ from sttrack.model.features import (
     write_frame_features,
 )
 from sttrack.model.modules import STTModel, inference_module
-from sttrack.tracking.association import assign
+from sttrack.tracking.association import assign_pairs
 from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
 from sttrack.tracking.kalman import flip_towards
 from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
@@ -223,8 +223,14 @@ class STTTracker:
         return features.astype(np.float32)
 
     def _probabilities(self, rec: np.ndarray, static: np.ndarray, types: np.ndarray,
-                       usable: np.ndarray, t_now: float) -> np.ndarray | None:
-        """(M, N) TDI association probabilities (0 outside each track's context), or None."""
+                       usable: np.ndarray, t_now: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """TDI association probabilities, or None where no track has a context.
+
+        Returns:
+            (M, N) probabilities (0 outside each track's context) and the (P,) tracks and (P,)
+            detections of the context pairs, row-major (by track, then detection).
+        """
         m, n = len(self.life), len(rec)
         if m == 0 or n == 0 or not usable.any():
             return None
@@ -261,30 +267,38 @@ class STTTracker:
             prob = torch.sigmoid(logits).numpy().astype(np.float64)
         full = np.zeros((m, n))
         full[rows, cols] = prob
-        return full
+        order = np.lexsort((cols, rows))
+        return full, rows[order], cols[order]
 
-    def _associate(self, prob: np.ndarray | None, types: np.ndarray, scores: np.ndarray,
+    def _associate(self, tdi: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                   types: np.ndarray, scores: np.ndarray,
                    usable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hungarian on ``1 - p`` (one or two score stages); matched tracks and detections."""
+        """Hungarian on ``1 - p`` (one or two score stages); matched tracks and detections.
+
+        The context pairs are the only candidates (the cost is inf outside them), so the
+        assignment runs on that sparse list (the same pairs as on the dense matrix).
+        """
         empty = np.zeros(0, np.int64)
-        if prob is None:
+        if tdi is None:
             return empty, empty
+        prob, rows, cols = tdi
         c = self.config
-        cost = np.where(prob > 0.0, 1.0 - prob, np.inf)
-        gate = 1.0 - c.assoc_threshold
+        p = prob[rows, cols]
+        pairs = (rows, cols, np.where(p > 0.0, 1.0 - p, np.inf))
+        m = len(self.life)
+        gate = np.full(m, 1.0 - c.assoc_threshold)
+        all_tracks = np.ones(m, bool)
         if not c.two_stage:
-            a = assign(cost, self.life.types, types, gate)
-            return a.tracks, a.detections
-        high = np.flatnonzero(usable & (scores >= c.high_score))
-        a1 = assign(cost[:, high], self.life.types, types[high], gate)
-        ti, di = [a1.tracks], [high[a1.detections]]
-        low = np.flatnonzero(usable & (scores < c.high_score))
-        rest = a1.unmatched_tracks
-        if len(low) and len(rest):
-            a2 = assign(cost[np.ix_(rest, low)], self.life.types[rest], types[low], gate)
-            ti.append(rest[a2.tracks])
-            di.append(low[a2.detections])
-        return np.concatenate(ti), np.concatenate(di)
+            return assign_pairs(pairs, self.life.types, types, gate, all_tracks, usable)
+        high = usable & (scores >= c.high_score)
+        ti, di = assign_pairs(pairs, self.life.types, types, gate, all_tracks, high)
+        rest = all_tracks.copy()
+        rest[ti] = False
+        low = usable & ~high
+        if low.any() and rest.any():
+            t2, d2 = assign_pairs(pairs, self.life.types, types, gate, rest, low)
+            ti, di = np.concatenate([ti, t2]), np.concatenate([di, d2])
+        return ti, di
 
     def _births(self, rec: np.ndarray, types: np.ndarray, scores: np.ndarray,
                 usable: np.ndarray, prob: np.ndarray | None, di: np.ndarray) -> np.ndarray:
@@ -384,8 +398,9 @@ class STTTracker:
         static = frame_free_features(rec, self._appearance(det.features, n))
         usable = det.scores >= self.config.min_score
 
-        prob = self._probabilities(rec, static, det.types, usable, t_now)
-        ti, di = self._associate(prob, det.types, det.scores, usable)
+        tdi = self._probabilities(rec, static, det.types, usable, t_now)
+        prob = None if tdi is None else tdi[0]
+        ti, di = self._associate(tdi, det.types, det.scores, usable)
         new = self._births(rec, det.types, det.scores, usable, prob, di)
         track_scores = det.scores[di]
         if self.config.score_mode == "association" and prob is not None:

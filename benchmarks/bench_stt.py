@@ -5,9 +5,11 @@
 A synthetic scene (tests/training/synthetic.py) with 100 objects and ~50 false positives per frame
 gives ~150 detections and ~100 live tracks per frame, the issue's operating point. Reports the
 mean number of live tracks and detections next to the timings, and the KF tracker's timings on
-the same frames as the baseline. Without a checkpoint (and none shipped) a randomly initialised
-model of the default size is used: the cost of a step does not depend on the weights, only on the
-number of tracks and detections.
+the same frames as the baseline (each tracker runs the segment once to warm up — numba and
+TorchScript compile on first use — then once timed). STT runs twice: with its inference path
+in TorchScript (the default) and in eager mode (``torchscript = false``). Without a checkpoint
+(and none shipped) a randomly initialised model of the default size is used: the cost of a step
+does not depend on the weights, only on the number of tracks and detections.
 """
 
 from __future__ import annotations
@@ -59,16 +61,20 @@ def main() -> None:
                            feature_dim=model.config.appearance_dim, miss_rate=0.05)
     n_det = len(seg.detections) / len(seg)
     print(f"model: {source}; {args.threads} thread(s); {n_det:.0f} detections/frame")
-    print("| tracker | live tracks (mean) | p50 ms | p99 ms |")
-    print("|---|---|---|---|")
+    print("| tracker | live tracks (mean) | p50 ms | p99 ms | p50 / KF p50 |")
+    print("|---|---|---|---|---|")
     kf = build_tracker("kf")
+    run(kf, seg)  # warm-up
     ms, live = run(kf, seg)
-    print(f"| kf (baseline) | {live:.0f} | {np.percentile(ms, 50):.2f} | {np.percentile(ms, 99):.2f} |")
-    stt = STTTracker(model, STTConfig(threads=args.threads))
-    run(stt, seg)  # warm-up
-    ms, live = run(stt, seg)
-    print(f"| stt | {live:.0f} | {np.percentile(ms, 50):.2f} | {np.percentile(ms, 99):.2f} |")
-
+    kf_p50 = np.percentile(ms, 50)
+    print(f"| kf (baseline) | {live:.0f} | {kf_p50:.2f} | {np.percentile(ms, 99):.2f} | 1.0 |")
+    for label, script in (("stt", True), ("stt, eager (torchscript = false)", False)):
+        stt = STTTracker(model, STTConfig(threads=args.threads, torchscript=script))
+        run(stt, seg)  # warm-up
+        ms, live = run(stt, seg)
+        p50 = np.percentile(ms, 50)
+        print(f"| {label} | {live:.0f} | {p50:.2f} | {np.percentile(ms, 99):.2f} | "
+              f"{p50 / kf_p50:.1f} |")
 
 if __name__ == "__main__":
     main()

@@ -15,7 +15,7 @@ from sttrack.errors import InputError
 @click.option("--out", required=True, type=click.Path(path_type=Path),
               help="Checkpoint file to write (rewritten atomically during training).")
 @click.option("--steps", type=click.IntRange(min=1), default=None,
-              help="Optimizer steps (default: the config's, 6000).")
+              help="Optimizer steps (default: the config's, 16000).")
 @click.option("--track-length", type=click.IntRange(min=1), default=None,
               help="History length T (Table III ablation: 3, 5, 10, 20).")
 @click.option("--no-joint", is_flag=True,

@@ -83,7 +83,7 @@ class TrainConfig(FrozenConfig):
     samples: SampleConfig = SampleConfig()
     loss: LossConfig = LossConfig()
     seed: int = 0
-    steps: int = 6000
+    steps: int = 16000
     batch_size: int = 512
     lr: float = 1e-3
     weight_decay: float = 0.03

@@ -340,3 +340,44 @@ def test_torchscript_and_eager_tracks_are_identical(ckpt):
     np.testing.assert_array_equal(a.object_ids, b.object_ids)
     np.testing.assert_array_equal(a.boxes, b.boxes)
     np.testing.assert_array_equal(a.speed, b.speed)
+
+
+def _reference_context(pred, det_xy, track_types, det_types, usable, radius, k):
+    """The (M, N) formulation: stable argsort of each row's distances, first K within radius."""
+    dist = np.hypot(pred[:, None, 0] - det_xy[None, :, 0], pred[:, None, 1] - det_xy[None, :, 1])
+    ok = (dist < radius) & (track_types[:, None] == det_types[None, :]) & usable[None, :]
+    rows, cols, slots = [], [], []
+    for i in range(len(pred)):
+        order = np.argsort(np.where(ok[i], dist[i], np.inf), kind="stable")[:k]
+        order = order[ok[i, order]]
+        rows += [i] * len(order)
+        cols += list(order)
+        slots += list(range(len(order)))
+    return np.array(rows, int), np.array(cols, int), np.array(slots, int)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_context_pairs_match_the_dense_formulation(seed):
+    from sttrack.tracking.stt import _context_pairs
+
+    rng = np.random.default_rng(seed)
+    m, n = 40, 90
+    pred = rng.integers(-20, 20, (m, 2)).astype(float)  # integers: the ties below are exact
+    det = rng.uniform(-20, 20, (n, 2)).round(1)
+    det[:10] = pred[:10] + [3.0, 0.0]  # exact distance ties: the lower detection index first
+    det[10:20] = pred[:10] - [3.0, 0.0]
+    det[20] = pred[0] + [4.0, 0.0]  # exactly on the radius: outside
+    track_types = rng.integers(1, 3, m)
+    det_types = rng.integers(1, 3, n)
+    det_types[:21] = np.r_[track_types[:10], track_types[:10], track_types[0]]
+    usable = rng.random(n) > 0.1
+    usable[:21] = True
+    rows, cols, slot, track, active = _context_pairs(pred, det, track_types, det_types, usable,
+                                                      4.0, 3)
+    want = _reference_context(pred, det, track_types, det_types, usable, 4.0, 3)
+    np.testing.assert_array_equal(rows, want[0])
+    np.testing.assert_array_equal(cols, want[1])
+    np.testing.assert_array_equal(slot, want[2])
+    np.testing.assert_array_equal(active[track], rows)
+    np.testing.assert_array_equal(active, np.unique(rows))
+    assert 20 not in cols[rows == 0] and slot.max() == 2

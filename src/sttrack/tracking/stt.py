@@ -38,6 +38,7 @@ from importlib import resources
 from pathlib import Path
 from typing import cast
 
+import numba
 import numpy as np
 import torch
 
@@ -67,6 +68,80 @@ SCORE_MODES = ("detection", "association")
 def packaged_checkpoint_path() -> Path:
     """The checkpoint shipped in the package (``sttrack/resources/stt_default.pt``)."""
     return Path(str(resources.files("sttrack") / "resources" / DEFAULT_CHECKPOINT))
+
+
+@numba.njit(cache=True)
+def _context_pairs(pred: np.ndarray, det_xy: np.ndarray, track_types: np.ndarray,
+                   det_types: np.ndarray, usable: np.ndarray, radius: float, k: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each track's context: its at most K nearest usable detections of its type within radius.
+
+    A sweep over the detections sorted by x (each track scans only |dx| <= radius) instead of
+    (M, N) distance arrays, which were ~5% of a step. Nearest first by ``np.hypot`` distance,
+    ties by detection index (a stable sort of the row).
+
+    Args:
+        pred: (M, 2) predicted track positions.
+        det_xy: (N, 2) detection positions.
+        track_types: (M,) track types.
+        det_types: (N,) detection types.
+        usable: (N,) bool, detections that may join a context.
+        radius: context radius (strict: distance < radius).
+        k: K, the most detections per context.
+
+    Returns:
+        (P,) track, (P,) detection and (P,) slot (rank in the context) of every pair, by track
+        then rank; (P,) each pair's index into the (A,) tracks that have a context.
+    """
+    m, n = pred.shape[0], det_xy.shape[0]
+    order = np.argsort(det_xy[:, 0])
+    xs = det_xy[order, 0]
+    reach = radius * (1.0 + 1e-6)  # the window and the squared test only pre-select
+    cap = m * min(k, n)
+    rows = np.empty(cap, np.int64)
+    cols = np.empty(cap, np.int64)
+    slot = np.empty(cap, np.int64)
+    track = np.empty(cap, np.int64)
+    active = np.empty(m, np.int64)
+    row_j = np.empty(n, np.int64)
+    row_d = np.empty(n)
+    count = 0
+    a = 0
+    for i in range(m):
+        lo = np.searchsorted(xs, pred[i, 0] - reach)
+        hi = np.searchsorted(xs, pred[i, 0] + reach, side="right")
+        row_n = 0
+        for q in range(lo, hi):
+            j = order[q]
+            if not usable[j] or det_types[j] != track_types[i]:
+                continue
+            dx = pred[i, 0] - det_xy[j, 0]
+            dy = pred[i, 1] - det_xy[j, 1]
+            if dx * dx + dy * dy >= reach * reach:
+                continue
+            d = np.hypot(dx, dy)
+            if not d < radius:
+                continue
+            p = row_n
+            while p > 0 and (row_d[p - 1] > d or (row_d[p - 1] == d and row_j[p - 1] > j)):
+                row_d[p] = row_d[p - 1]
+                row_j[p] = row_j[p - 1]
+                p -= 1
+            row_d[p] = d
+            row_j[p] = j
+            row_n += 1
+        take = min(row_n, k)
+        if take == 0:
+            continue
+        for p in range(take):
+            rows[count] = i
+            cols[count] = row_j[p]
+            slot[count] = p
+            track[count] = a
+            count += 1
+        active[a] = i
+        a += 1
+    return rows[:count], cols[:count], slot[:count], track[:count], active[:a]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,33 +312,17 @@ class STTTracker:
         dt = t_now - self.tau_s
         s = self.state_w
         pred = s[:, :2] + s[:, 2:4] * dt + 0.5 * s[:, 4:6] * dt * dt
-        dx = pred[:, None, 0] - rec[None, :, 0]
-        dy = pred[:, None, 1] - rec[None, :, 1]
-        # Squared distances with a margin pick the candidates; the exact test and the order use
-        # np.hypot on those few pairs only (hypot over all M x N pairs was ~10% of a step).
-        near = dx * dx + dy * dy < (self.radius * (1.0 + 1e-6)) ** 2
-        rows, cols = np.nonzero(near & (self.life.types[:, None] == types[None, :])
-                                & usable[None, :])
-        dist = np.hypot(dx[rows, cols], dy[rows, cols])
-        inside = dist < self.radius
-        rows, cols, dist = rows[inside], cols[inside], dist[inside]
+        rows, cols, slot, track, active = _context_pairs(
+            pred, rec[:, :2], self.life.types, types, usable, self.radius, self.context_size)
         if len(rows) == 0:
             return None
-        # Each track's context: its K nearest candidates (ties: lower detection index first, as
-        # a stable sort of the row), packed as (track, slot) pairs; only the pairs are featurised.
-        order = np.lexsort((dist, rows))
-        rows, cols = rows[order], cols[order]
-        slot = np.arange(len(rows)) - np.searchsorted(rows, rows)
-        kept = slot < self.context_size
-        rows, cols, slot = rows[kept], cols[kept], slot[kept]
-        active, track = np.unique(rows, return_inverse=True)
         feats = static[cols]
         write_frame_features(feats, rec[cols], np.full(len(cols), dt), self.origin[rows],
                              cast(FloatArray, self.yaw_ref))
         with torch.inference_mode():
             logits = self.inference.association_logits(
-                self.query[active], torch.from_numpy(feats), torch.from_numpy(track),
-                torch.from_numpy(slot), int(slot.max()) + 1)
+                self.query.index_select(0, torch.from_numpy(active)), torch.from_numpy(feats),
+                torch.from_numpy(track), torch.from_numpy(slot), int(slot.max()) + 1)
             prob = torch.sigmoid(logits).numpy().astype(np.float64)
         full = np.zeros((m, n))
         full[rows, cols] = prob

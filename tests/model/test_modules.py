@@ -153,3 +153,19 @@ def test_inference_uses_the_current_parameters():
         after, _ = inference(hist, hv, dt)
         torch.testing.assert_close(after, model.track_queries(hist, hv, dt), rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(after, before + 1.0, rtol=1e-5, atol=1e-5)
+
+
+def test_inference_module_is_scripted_unless_asked_not_to():
+    model = STTModel(CFG).eval()
+    assert isinstance(inference_module(model), torch.jit.ScriptModule)
+    assert not isinstance(inference_module(model, script=False), torch.jit.ScriptModule)
+
+
+def test_inference_module_falls_back_to_eager_without_source(monkeypatch):
+    def no_source(module):
+        raise OSError("could not get source code")
+
+    monkeypatch.setattr(torch.jit, "script", no_source)
+    with pytest.warns(RuntimeWarning, match="eager mode"):
+        module = inference_module(STTModel(CFG).eval())
+    assert not isinstance(module, torch.jit.ScriptModule)

@@ -349,15 +349,22 @@ def inference_module(model: STTModel, script: bool = True) -> STTInference:
     """The online tracker's :class:`STTInference` for ``model``, compiled with TorchScript if ``script``.
 
     TorchScript runs the same aten ops as eager mode (it fuses nothing on CPU), so the results are
-    the same; it saves the Python dispatch of the ~80 small ops of a frame. ``torch.jit.script``
-    is deprecated in torch 2 (it still works in the pinned version); its warning is silenced.
+    the same; it saves the Python dispatch of the ~80 small ops of a frame (~10% of the network's
+    time). ``torch.jit.script`` is deprecated in torch 2 (it still works in the pinned version);
+    its warning is silenced. It needs the module's source: where that is missing (a zipped or
+    compiled-only install) the eager module is returned, with a warning.
     """
     module = STTInference(model).eval()
     if not script:
         return module
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        return cast(STTInference, torch.jit.script(module))
+        try:
+            return cast(STTInference, torch.jit.script(module))
+        except OSError as err:  # torch.jit cannot read the source
+            warnings.warn(f"STT inference runs in eager mode: TorchScript failed ({err})",
+                          RuntimeWarning, stacklevel=2)
+            return module
 
 class _InferenceLayer(nn.Module):
     """A pre-norm :class:`nn.TransformerEncoderLayer` (GELU, no dropout) on packed tokens.

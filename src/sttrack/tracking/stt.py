@@ -378,6 +378,8 @@ class STTTracker:
         return np.flatnonzero(free)
 
     def _keep(self, mask: np.ndarray) -> None:
+        if mask.all():  # most frames: no track died
+            return
         for name in ("hist_rec", "hist_static", "hist_time", "hist_valid", "size"):
             setattr(self, name, getattr(self, name)[mask])
 

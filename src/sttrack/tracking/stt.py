@@ -11,8 +11,9 @@ Per frame t, batched over all M live tracks (no per-track Python loop):
    The features' frame-free columns are computed once per detection and kept with the track
    histories; each frame writes only the reference-frame columns.
 3. **Assignment.** The probabilities fill an (M, N) matrix (zero outside the contexts); a
-   class-gated Hungarian assignment (:func:`sttrack.tracking.association.assign`) on
-   ``1 - probability`` keeps pairs above ``assoc_threshold``.
+   class-gated Hungarian assignment on ``1 - probability`` keeps pairs above
+   ``assoc_threshold`` (:func:`sttrack.tracking.association.assign_pairs` on the context pairs,
+   the only candidates).
 4. **Life cycle** (:class:`sttrack.tracking.lifecycle.Lifecycle`): matched tracks append the
    detection to their history; unmatched tracks coast (and die after ``max_age`` misses);
    unmatched detections above the birth score start tracks (with zero velocity and acceleration

@@ -381,3 +381,26 @@ def test_context_pairs_match_the_dense_formulation(seed):
     np.testing.assert_array_equal(active[track], rows)
     np.testing.assert_array_equal(active, np.unique(rows))
     assert 20 not in cols[rows == 0] and slot.max() == 2
+
+
+def test_class_min_score_floors_one_class_only(ckpt):
+    seg = labelled_segment("floor", frames=12, objects=6, seed=31, fp_per_frame=0.0, miss_rate=0.0)
+    types = seg.detections.types
+    assert {1, 2} <= set(np.unique(types).tolist())
+    life = STTConfig().lifecycle.replace(birth_score=0.0, min_hits=1)
+    base, _ = track_segment(_tracker(ckpt, lifecycle=life, min_score=0.0), seg)
+    # a pedestrian floor above every score: no pedestrian track, vehicles exactly as before
+    floor, _ = track_segment(_tracker(ckpt, lifecycle=life, min_score=0.0,
+                                      class_min_score=(0.0, 1.0, 0.0)), seg)
+    assert (base.types == 2).any() and not (floor.types == 2).any()
+    veh_b, veh_f = base.types == 1, floor.types == 1
+    np.testing.assert_array_equal(base.boxes[veh_b], floor.boxes[veh_f])
+    with pytest.raises(ValueError, match="class_min_score"):
+        STTConfig(class_min_score=(0.0, 1.5, 0.0))
+
+
+def test_per_class_floor_candidates():
+    from sttrack.tracking.tuning import STT_SEARCH_SPACE
+    cand = dict(STT_SEARCH_SPACE)["class_min_score"]((0.0, 0.2, 0.0))
+    assert (0.3, 0.2, 0.0) in cand and (0.0, 0.4, 0.0) in cand and (0.0, 0.2, 0.0) not in cand
+    assert all(c[2] == 0.0 for c in cand)

@@ -153,6 +153,8 @@ class STTConfig(FrozenConfig):
         lifecycle: birth, confirmation, coasting and death.
         assoc_threshold: lowest association probability that assigns a detection to a track.
         min_score: detections below this score are ignored.
+        class_min_score: per-class floor on top of ``min_score`` (vehicle, pedestrian, cyclist):
+            a detection is used iff its score >= max(min_score, its class's floor).
         context_radius_m: context search radius around each track's prediction (0: the radius
             the checkpoint was trained with).
         new_track_zero_motion: new tracks start with zero velocity and acceleration (the paper's
@@ -193,6 +195,7 @@ class STTConfig(FrozenConfig):
                                                  max_coast_output=4, score_decay=0.5)
     assoc_threshold: float = 0.1
     min_score: float = 0.2
+    class_min_score: tuple[float, float, float] = (0.0, 0.0, 0.0)
     context_radius_m: float = 0.0
     new_track_zero_motion: bool = False
     use_appearance: bool = True
@@ -212,6 +215,8 @@ class STTConfig(FrozenConfig):
             raise ValueError("assoc_threshold must be in (0, 1)")
         if not 0.0 <= self.min_score <= self.high_score <= 1.0:
             raise ValueError("need 0 <= min_score <= high_score <= 1")
+        if any(not 0.0 <= v <= 1.0 for v in self.class_min_score):
+            raise ValueError("class_min_score values must be in [0, 1]")
         if self.score_mode not in SCORE_MODES:
             raise ValueError(f"score_mode must be one of {', '.join(SCORE_MODES)}")
         if not 0.0 <= self.size_smoothing <= 1.0:
@@ -245,6 +250,10 @@ class STTTracker:
         self.context_size = int(mc.context_size)
         self.appearance_dim = int(mc.appearance_dim)
         self.radius = self.config.context_radius_m or context_radius_m
+        self._class_floor = np.zeros(max(int(t) for t in ObjectType) + 1)
+        for t, v in zip((ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST),
+                        self.config.class_min_score, strict=True):
+            self._class_floor[int(t)] = v
         self.life = Lifecycle(self.config.lifecycle)
         self.reset()
 
@@ -458,7 +467,7 @@ class STTTracker:
         n = len(det)
         rec = world_records(det.boxes, det.speed, det.accel, det.types, det.scores)
         static = frame_free_features(rec, self._appearance(det.features, n))
-        usable = det.scores >= self.config.min_score
+        usable = det.scores >= np.maximum(self.config.min_score, self._class_floor[det.types])
 
         tdi = self._probabilities(rec, static, det.types, usable, t_now)
         prob = None if tdi is None else tdi[0]

@@ -67,11 +67,21 @@ SEARCH_SPACE: list[tuple[str, Candidates]] = [
 ]
 """Dotted config keys and how to get their candidate values from the current one."""
 
+def _per_class_floor(*values: float) -> Candidates:
+    """Tuples that change one of the (vehicle, pedestrian) entries to each value in turn."""
+    def candidates(v: Any) -> list[Any]:
+        v = tuple(float(x) for x in v)
+        out = [tuple(x if j != i else val for j, x in enumerate(v)) for i in (0, 1) for val in values]
+        return [c for c in dict.fromkeys(out) if c != v]
+    return candidates
+
+
 STT_SEARCH_SPACE: list[tuple[str, Candidates]] = [
     ("score_mode", _grid("detection", "association")),
     ("two_stage", _grid(True, False)),
     ("high_score", _grid(0.4, 0.5, 0.6, 0.7)),
     ("min_score", _grid(0.05, 0.1, 0.2, 0.3, 0.4)),
+    ("class_min_score", _per_class_floor(0.0, 0.2, 0.3, 0.4, 0.5)),
     ("lifecycle.birth_score", _grid(0.5, 0.6, 0.7, 0.8)),
     ("assoc_threshold", _grid(0.05, 0.1, 0.2, 0.3, 0.5)),
     ("birth_suppress_prob", _grid(0.0, 0.2, 0.5)),

@@ -404,3 +404,53 @@ def test_per_class_floor_candidates():
     cand = dict(STT_SEARCH_SPACE)["class_min_score"]((0.0, 0.2, 0.0))
     assert (0.3, 0.2, 0.0) in cand and (0.0, 0.4, 0.0) in cand and (0.0, 0.2, 0.0) not in cand
     assert all(c[2] == 0.0 for c in cand)
+
+
+def test_position_smoothing_is_an_alpha_filter_of_tsd(ckpt):
+    seg = labelled_segment("pos", frames=12, objects=4, seed=33, fp_per_frame=0.0, miss_rate=0.0)
+    life = STTConfig().lifecycle.replace(birth_score=0.0, min_hits=1)
+    tracker = _tracker(ckpt, lifecycle=life, position_smoothing=0.4)
+    frames = list(seg.frames())
+    prev_pos, prev_t, prev_ids = None, None, None
+    for f in frames:
+        tracker.step(f)
+        t_now = (f.timestamp_micros - tracker.first_micros) * 1e-6
+        ids = tracker.life.id_strings(np.arange(len(tracker.life)))
+        if prev_pos is not None:
+            for j, i in enumerate(ids):
+                if i in prev_ids:
+                    k = prev_ids.index(i)
+                    pred = prev_pos[k] + tracker.state_w[j, 2:4] * (t_now - prev_t)
+                    np.testing.assert_allclose(tracker.pos[j], 0.4 * tracker.state_w[j, :2]
+                                               + 0.6 * pred, atol=1e-9)
+                else:  # a new track is written where TSD puts it
+                    np.testing.assert_allclose(tracker.pos[j], tracker.state_w[j, :2])
+        prev_pos, prev_t, prev_ids = tracker.pos.copy(), t_now, list(ids)
+    # 1.0 (the default) writes TSD's position itself
+    plain = _tracker(ckpt, lifecycle=life)
+    for f in frames:
+        plain.step(f)
+    np.testing.assert_array_equal(plain.pos, plain.state_w[:, :2])
+    with pytest.raises(ValueError, match="position_smoothing"):
+        STTConfig(position_smoothing=0.0)
+
+
+def test_size_grows_faster_than_it_shrinks(ckpt):
+    tracker = _tracker(ckpt, size_smoothing=0.1, size_grow_smoothing=0.8)
+    seg = labelled_segment("size", frames=3, objects=1, seed=34, fp_per_frame=0.0, miss_rate=0.0)
+    frames = list(seg.frames())
+    tracker.step(frames[0])
+    assert len(tracker.life) == 1
+    size0 = tracker.size[0].copy()
+
+    def scaled(frame, factor):
+        d = frame.detections
+        boxes = d.boxes.copy()
+        boxes[:, 3:6] = size0 * factor
+        return dataclasses.replace(frame, detections=dataclasses.replace(d, boxes=boxes))
+
+    tracker.step(scaled(frames[1], 1.5))   # larger: weight 0.8
+    np.testing.assert_allclose(tracker.size[0], size0 * (0.8 * 1.5 + 0.2))
+    grown = tracker.size[0].copy()
+    tracker.step(scaled(frames[2], 0.5))   # smaller: weight 0.1
+    np.testing.assert_allclose(tracker.size[0], 0.1 * size0 * 0.5 + 0.9 * grown)

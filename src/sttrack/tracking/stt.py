@@ -184,6 +184,12 @@ class STTConfig(FrozenConfig):
             ``box_smoothing_frames`` detections); in (0, 1]: an exponential average of the
             detections' sizes over the track's whole life, this the weight of the newest (as the
             KF's ``smooth_size``).
+        size_grow_smoothing: with ``size_smoothing`` > 0, the weight of a detection's size
+            component where it is larger than the track's current estimate (0: the same weight
+            as ``size_smoothing``). A larger weight lets sizes grow quickly and shrink slowly:
+            lidar boxes of partly seen or occluded objects are too small, rarely too large.
+        position_smoothing: weight of TSD's position in the written x, y (1: TSD's alone; below
+            1 an alpha filter over frames, see :meth:`STTTracker._smooth_positions`).
         birth_min_dist_m: an unmatched detection closer than this (centre distance, same type) to
             a detection matched this frame starts no track (0: off).
     """
@@ -209,6 +215,8 @@ class STTConfig(FrozenConfig):
     birth_suppress_prob: float = 0.2
     birth_min_dist_m: float = 0.0
     size_smoothing: float = 0.2
+    size_grow_smoothing: float = 0.0
+    position_smoothing: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:
@@ -219,8 +227,10 @@ class STTConfig(FrozenConfig):
             raise ValueError("class_min_score values must be in [0, 1]")
         if self.score_mode not in SCORE_MODES:
             raise ValueError(f"score_mode must be one of {', '.join(SCORE_MODES)}")
-        if not 0.0 <= self.size_smoothing <= 1.0:
-            raise ValueError("size_smoothing must be in [0, 1]")
+        if not 0.0 <= self.size_smoothing <= 1.0 or not 0.0 <= self.size_grow_smoothing <= 1.0:
+            raise ValueError("size_smoothing and size_grow_smoothing must be in [0, 1]")
+        if not 0.0 < self.position_smoothing <= 1.0:
+            raise ValueError("position_smoothing must be in (0, 1]")
         if not 0.0 <= self.birth_suppress_prob <= 1.0 or self.birth_min_dist_m < 0:
             raise ValueError("birth_suppress_prob must be in [0, 1] and birth_min_dist_m >= 0")
         if self.context_radius_m < 0 or self.threads < 0 or self.box_smoothing_frames < 1:
@@ -289,6 +299,8 @@ class STTTracker:
         self.hist_time = np.zeros((0, t))
         self.hist_valid = np.zeros((0, t), bool)
         self.size = np.zeros((0, 3))
+        self.pos = np.zeros((0, 2))  # written (smoothed) world x, y, and when it was written
+        self.pos_time = np.zeros(0)
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
         self.query = torch.zeros(0, self.model.config.d_model)
@@ -390,7 +402,8 @@ class STTTracker:
     def _keep(self, mask: np.ndarray) -> None:
         if mask.all():  # most frames: no track died
             return
-        for name in ("hist_rec", "hist_static", "hist_time", "hist_valid", "size"):
+        for name in ("hist_rec", "hist_static", "hist_time", "hist_valid", "size", "pos",
+                     "pos_time"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
@@ -421,6 +434,23 @@ class STTTracker:
             self.state_w[new, :2] = self.origin[new, :2]
             self.state_w[new, 2:] = 0.0
 
+    def _smooth_positions(self, t_now: float) -> None:
+        """Sets the written x, y: TSD's position, or an alpha filter of it.
+
+        With ``position_smoothing`` < 1 the previous written position moved by TSD's velocity is
+        blended with TSD's new position, which averages the detector's correlated centre errors
+        over longer than the T-detection history.
+        """
+        beta = self.config.position_smoothing
+        xy = self.state_w[:, :2]
+        if beta >= 1.0 or len(xy) == 0:
+            self.pos = xy.copy()
+        else:
+            dt = (t_now - self.pos_time)[:, None]
+            pred = self.pos + self.state_w[:, 2:4] * dt
+            self.pos = np.where(np.isfinite(self.pos), beta * xy + (1.0 - beta) * pred, xy)
+        self.pos_time = np.full(len(xy), t_now)
+
     def _boxes(self, index: np.ndarray) -> np.ndarray:
         """(K, 7) written world boxes of the tracks ``index``.
 
@@ -432,7 +462,7 @@ class STTTracker:
         valid = self.hist_valid[index, :w, None].astype(np.float64)
         n = np.maximum(valid.sum(axis=1), 1.0)
         boxes = np.empty((len(index), 7))
-        boxes[:, :2] = self.state_w[index, :2]
+        boxes[:, :2] = self.pos[index]
         boxes[:, 2:6] = (rec[..., 2:6] * valid).sum(axis=1) / n
         if self.config.size_smoothing > 0.0:
             boxes[:, 3:6] = self.size[index]
@@ -484,7 +514,10 @@ class STTTracker:
                 arr = getattr(self, name)
                 arr[ti, 1:] = arr[ti, :-1]
                 arr[ti, 0] = value
-            a = self.config.size_smoothing
+            a = np.full((len(ti), 3), self.config.size_smoothing)
+            grow = self.config.size_grow_smoothing
+            if grow > 0.0:  # boxes shrink under occlusion and in partial views: grow faster
+                a[rec[di, 3:6] > self.size[ti]] = grow
             self.size[ti] = a * rec[di, 3:6] + (1.0 - a) * self.size[ti]
         keep = self.life.compact()
         self._keep(keep)
@@ -505,8 +538,11 @@ class STTTracker:
             self.hist_time = np.concatenate([self.hist_time, hist_time])
             self.hist_valid = np.concatenate([self.hist_valid, hist_valid])
             self.size = np.concatenate([self.size, rec[new, 3:6]])
+            self.pos = np.concatenate([self.pos, np.full((b, 2), np.nan)])
+            self.pos_time = np.concatenate([self.pos_time, np.full(b, t_now)])
 
         self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
+        self._smooth_positions(t_now)
         out = np.flatnonzero(self.life.output_mask())
         boxes = self._boxes(out)
         return tracks_table(frame, self.life.id_strings(out), self.life.types[out], boxes,

@@ -454,3 +454,20 @@ def test_size_grows_faster_than_it_shrinks(ckpt):
     grown = tracker.size[0].copy()
     tracker.step(scaled(frames[2], 0.5))   # smaller: weight 0.1
     np.testing.assert_allclose(tracker.size[0], 0.1 * size0 * 0.5 + 0.9 * grown)
+
+
+def test_motion_smoothing_averages_the_written_motion(ckpt):
+    seg = labelled_segment("mot", frames=10, objects=3, seed=35, fp_per_frame=0.0, miss_rate=0.0)
+    life = STTConfig().lifecycle.replace(birth_score=0.0, min_hits=1)
+    tracker = _tracker(ckpt, lifecycle=life, motion_smoothing=0.25)
+    prev, prev_ids = None, None
+    for f in seg.frames():
+        out = tracker.step(f)
+        ids = tracker.life.id_strings(np.arange(len(tracker.life)))
+        if prev is not None:
+            for j, i in enumerate(ids):
+                expect = (0.25 * tracker.state_w[j, 2:] + 0.75 * prev[prev_ids.index(i)]
+                          if i in prev_ids else tracker.state_w[j, 2:])
+                np.testing.assert_allclose(tracker.motion[j], expect, atol=1e-9)
+        prev, prev_ids = tracker.motion.copy(), list(ids)
+    assert len(out) > 0 and np.isfinite(out.speed).all() and np.isfinite(out.accel).all()

@@ -190,6 +190,8 @@ class STTConfig(FrozenConfig):
             lidar boxes of partly seen or occluded objects are too small, rarely too large.
         position_smoothing: weight of TSD's position in the written x, y (1: TSD's alone; below
             1 an alpha filter over frames, see :meth:`STTTracker._smooth_positions`).
+        motion_smoothing: weight of TSD's velocity and acceleration in the written ones (1: TSD's
+            alone; below 1 an exponential average over frames).
         birth_min_dist_m: an unmatched detection closer than this (centre distance, same type) to
             a detection matched this frame starts no track (0: off).
     """
@@ -217,6 +219,7 @@ class STTConfig(FrozenConfig):
     size_smoothing: float = 0.2
     size_grow_smoothing: float = 0.0
     position_smoothing: float = 1.0
+    motion_smoothing: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:
@@ -229,8 +232,8 @@ class STTConfig(FrozenConfig):
             raise ValueError(f"score_mode must be one of {', '.join(SCORE_MODES)}")
         if not 0.0 <= self.size_smoothing <= 1.0 or not 0.0 <= self.size_grow_smoothing <= 1.0:
             raise ValueError("size_smoothing and size_grow_smoothing must be in [0, 1]")
-        if not 0.0 < self.position_smoothing <= 1.0:
-            raise ValueError("position_smoothing must be in (0, 1]")
+        if not 0.0 < self.position_smoothing <= 1.0 or not 0.0 < self.motion_smoothing <= 1.0:
+            raise ValueError("position_smoothing and motion_smoothing must be in (0, 1]")
         if not 0.0 <= self.birth_suppress_prob <= 1.0 or self.birth_min_dist_m < 0:
             raise ValueError("birth_suppress_prob must be in [0, 1] and birth_min_dist_m >= 0")
         if self.context_radius_m < 0 or self.threads < 0 or self.box_smoothing_frames < 1:
@@ -301,6 +304,7 @@ class STTTracker:
         self.size = np.zeros((0, 3))
         self.pos = np.zeros((0, 2))  # written (smoothed) world x, y, and when it was written
         self.pos_time = np.zeros(0)
+        self.motion = np.zeros((0, 4))  # written (smoothed) world vx, vy, ax, ay
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
         self.query = torch.zeros(0, self.model.config.d_model)
@@ -403,7 +407,7 @@ class STTTracker:
         if mask.all():  # most frames: no track died
             return
         for name in ("hist_rec", "hist_static", "hist_time", "hist_valid", "size", "pos",
-                     "pos_time"):
+                     "pos_time", "motion"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
@@ -450,6 +454,13 @@ class STTTracker:
             pred = self.pos + self.state_w[:, 2:4] * dt
             self.pos = np.where(np.isfinite(self.pos), beta * xy + (1.0 - beta) * pred, xy)
         self.pos_time = np.full(len(xy), t_now)
+        gamma = self.config.motion_smoothing
+        va = self.state_w[:, 2:6]
+        if gamma >= 1.0 or len(va) == 0:
+            self.motion = va.copy()
+        else:
+            self.motion = np.where(np.isfinite(self.motion), gamma * va + (1.0 - gamma) * self.motion,
+                                   va)
 
     def _boxes(self, index: np.ndarray) -> np.ndarray:
         """(K, 7) written world boxes of the tracks ``index``.
@@ -540,10 +551,11 @@ class STTTracker:
             self.size = np.concatenate([self.size, rec[new, 3:6]])
             self.pos = np.concatenate([self.pos, np.full((b, 2), np.nan)])
             self.pos_time = np.concatenate([self.pos_time, np.full(b, t_now)])
+            self.motion = np.concatenate([self.motion, np.full((b, 4), np.nan)])
 
         self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
         self._smooth_positions(t_now)
         out = np.flatnonzero(self.life.output_mask())
         boxes = self._boxes(out)
         return tracks_table(frame, self.life.id_strings(out), self.life.types[out], boxes,
-                            self.life.scores[out], self.state_w[out, 2:4], self.state_w[out, 4:6])
+                            self.life.scores[out], self.motion[out, :2], self.motion[out, 2:])

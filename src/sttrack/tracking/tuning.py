@@ -94,6 +94,7 @@ STT_SEARCH_SPACE: list[tuple[str, Candidates]] = [
     ("size_smoothing", _grid(0.0, 0.05, 0.1, 0.2, 0.4)),
     ("size_grow_smoothing", _grid(0.0, 0.3, 0.5, 0.8)),
     ("position_smoothing", _grid(0.2, 0.3, 0.5, 0.7, 1.0)),
+    ("motion_smoothing", _grid(0.3, 0.5, 0.7, 1.0)),
 ]
 """The ``stt`` tracker's association and life-cycle settings (the model is not touched)."""
 

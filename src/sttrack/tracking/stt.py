@@ -196,14 +196,14 @@ class STTConfig(FrozenConfig):
             a detection matched this frame starts no track (0: off).
     """
 
-    # Defaults: `sttrack tune --tracker stt` on the dev split (seed 2000, 8 segments x 200 frames,
-    # shipped checkpoint; objective 0.6417 -> 0.6553), min_score from a strong + weak dev run
-    # (seeds 2000 + 2001); see docs/stt.md "Tuning the tracker settings".
-    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.7, min_hits=2, max_age=20,
-                                                 max_coast_output=4, score_decay=0.5)
+    # Defaults: `sttrack tune --tracker stt` on the dev split (seed 2000, 6 segments x 200 frames,
+    # shipped checkpoint, calibrated strong profile; 62 trials, objective 0.7029 -> 0.7111 from a
+    # start chosen on the same split); see docs/stt.md "Tuning the tracker settings".
+    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.8, min_hits=2, max_age=30,
+                                                 max_coast_output=6, score_decay=0.3)
     assoc_threshold: float = 0.1
-    min_score: float = 0.2
-    class_min_score: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    min_score: float = 0.1
+    class_min_score: tuple[float, float, float] = (0.5, 0.0, 0.0)
     context_radius_m: float = 0.0
     new_track_zero_motion: bool = False
     use_appearance: bool = True
@@ -211,15 +211,15 @@ class STTConfig(FrozenConfig):
     align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
     torchscript: bool = True
-    two_stage: bool = False
-    high_score: float = 0.5
+    two_stage: bool = True
+    high_score: float = 0.7
     score_mode: str = "association"
     birth_suppress_prob: float = 0.2
-    birth_min_dist_m: float = 0.0
-    size_smoothing: float = 0.2
-    size_grow_smoothing: float = 0.0
-    position_smoothing: float = 1.0
-    motion_smoothing: float = 1.0
+    birth_min_dist_m: float = 1.0
+    size_smoothing: float = 0.05
+    size_grow_smoothing: float = 0.8
+    position_smoothing: float = 0.5
+    motion_smoothing: float = 0.7
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:

@@ -405,7 +405,7 @@ def table_iii(results: Mapping[str, Mapping[str, Any]], fmt: str = "markdown",
         The table, newline-terminated; the best value of each column is marked within each
         block, as in the paper.
     """
-    from sttrack.report.tables import _best_rows, _fmt_number, _render, _round, metric_value
+    from sttrack.report.tables import best_rows, fmt_number, metric_value, render_table, round_shown
 
     md = fmt == "markdown"
     keys = [(cls, m) for cls in CLASSES_III for m in ("mota", "s_mota")]
@@ -432,7 +432,7 @@ def table_iii(results: Mapping[str, Mapping[str, Any]], fmt: str = "markdown",
                 "N/A" if row.joint is None else ("Y" if row.joint else "N")]
         ref = row.paper
         for j, v in enumerate(vals):
-            text = _fmt_number(v, 1)
+            text = fmt_number(v, 1)
             if paper and ref is not None:
                 text += f" ({ref[j]:.1f})"
             line.append(text)
@@ -441,10 +441,10 @@ def table_iii(results: Mapping[str, Mapping[str, Any]], fmt: str = "markdown",
         values.append(vals)
     for idx in block_rows.values():
         for j in range(len(keys)):
-            col = [_round(values[i][j], 1) for i in idx]
-            best[4 + j] |= {idx[i] for i in _best_rows(col, higher_is_better=True)}
+            col = [round_shown(values[i][j], 1) for i in idx]
+            best[4 + j] |= {idx[i] for i in best_rows(col, higher_is_better=True)}
     groups = [(f" {c.capitalize()} (%) ", 2) for c in CLASSES_III]
-    return str(_render(groups, headers, cells, best, "markdown" if md else "text",
+    return str(render_table(groups, headers, cells, best, "markdown" if md else "text",
                        n_label_columns=4))
 
 

@@ -72,13 +72,14 @@ def metric_value(result: Mapping[str, Any], tracker: str, cls: str, *keys: str) 
     return None if math.isnan(node) else float(node)
 
 
-def _fmt_number(value: float | None, decimals: int) -> str:
+def fmt_number(value: float | None, decimals: int) -> str:
+    """A table cell: the number with ``decimals`` decimals (an integer for 0), ``-`` if unknown."""
     if value is None:
         return "-"
     return f"{value:.{decimals}f}" if decimals else f"{int(round(value))}"
 
 
-def _best_rows(values: Sequence[float | None], higher_is_better: bool) -> set[int]:
+def best_rows(values: Sequence[float | None], higher_is_better: bool) -> set[int]:
     """Rows holding the best value of a column (ties all marked); none if < 2 values or all tie."""
     known = [(v, i) for i, v in enumerate(values) if v is not None]
     if len(known) < 2:
@@ -89,9 +90,9 @@ def _best_rows(values: Sequence[float | None], higher_is_better: bool) -> set[in
     return {i for v, i in known if v == best}
 
 
-def _render(header_groups: Sequence[tuple[str, int]], headers: Sequence[str],
-            rows: Sequence[Sequence[str]], best: Sequence[set[int]], fmt: Format,
-            n_label_columns: int) -> str:
+def render_table(header_groups: Sequence[tuple[str, int]], headers: Sequence[str],
+                 rows: Sequence[Sequence[str]], best: Sequence[set[int]], fmt: Format,
+                 n_label_columns: int) -> str:
     """Renders cells as a Markdown table or aligned plain text.
 
     Args:
@@ -162,15 +163,15 @@ def table_i(results: Mapping[str, Mapping[str, Any]], fmt: Format = "markdown",
     decimals = [d for _ in classes for _, _, _, d in TABLE_I_COLUMNS]
     higher = [h for _ in classes for _, _, h, _ in TABLE_I_COLUMNS]
     for i, name in enumerate(results):
-        rows.append([name] + [_fmt_number(col[i], d) for col, d in zip(columns, decimals,
+        rows.append([name] + [fmt_number(col[i], d) for col, d in zip(columns, decimals,
                                                                          strict=True)])
-    best: list[set[int]] = [set()] + [_best_rows([_round(v, d) for v in col], h)
+    best: list[set[int]] = [set()] + [best_rows([round_shown(v, d) for v in col], h)
                       for col, d, h in zip(columns, decimals, higher, strict=True)]
     groups = [(f" {CLASS_TITLES.get(c, c)} (%) ", len(TABLE_I_COLUMNS)) for c in classes]
-    return _render(groups, headers, rows, best, fmt, n_label_columns=1)
+    return render_table(groups, headers, rows, best, fmt, n_label_columns=1)
 
 
-def _round(value: float | None, decimals: int) -> float | None:
+def round_shown(value: float | None, decimals: int) -> float | None:
     """Rounds as displayed, so that ties in the printed numbers are all marked best."""
     return None if value is None else round(value, decimals)
 
@@ -209,10 +210,10 @@ def table_ii(results: Mapping[str, Mapping[str, Any]], fmt: Format = "markdown",
         start = len(rows)
         for (name, _), values in zip(results.items(), block, strict=True):
             rows.append([name, CLASS_TITLES.get(cls, cls)] + [
-                _fmt_number(v, 0 if b == "num_large_errors" else d)
+                fmt_number(v, 0 if b == "num_large_errors" else d)
                 for v, (_, b, d) in zip(values, keys, strict=True)])
         for j, (_, b, d) in enumerate(keys):
             decimals = 0 if b == "num_large_errors" else d
-            col = [_round(values[j], decimals) for values in block]
-            best[2 + j] |= {start + i for i in _best_rows(col, higher_is_better=False)}
-    return _render(groups, headers, rows, best, fmt, n_label_columns=2)
+            col = [round_shown(values[j], decimals) for values in block]
+            best[2 + j] |= {start + i for i in best_rows(col, higher_is_better=False)}
+    return render_table(groups, headers, rows, best, fmt, n_label_columns=2)

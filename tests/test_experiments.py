@@ -261,12 +261,13 @@ def test_cli_flags_override_the_config_file(tmp_path, capsys):
     assert "train-weak --scenes 4 --frames 200 --seed 1000 --detector weak" in script
 
 
-def test_sigterm_removes_the_staging_folder(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigterm_removes_the_staging_folder(tmp_path, workers):
     import signal
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "sttrack.cli", "experiment", "table1", "--out",
-                             str(tmp_path / "o"), "--val-scenes", "50", "--workers", "1"],
+                             str(tmp_path / "o"), "--val-scenes", "50", "--workers", str(workers)],
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while not list(tmp_path.glob(".o.*")) and time.monotonic() < deadline:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
+import os
 import shutil
 import sys
 import tempfile
@@ -23,6 +25,26 @@ from sttrack.errors import InputError
 
 RUN_MARKER = ".sttrack-run"
 """File that marks a folder as written by a pipeline (so it may be replaced by the next run)."""
+
+_STAGING: list[Path] = []  # staging folders of the runs in progress (see abort_on_sigterm)
+
+
+def abort_on_sigterm(signum: int, frame: object) -> None:
+    """SIGTERM handler of long runs: removes the staging folders and exits with status 130.
+
+    It does not raise KeyboardInterrupt to unwind: an exception raised asynchronously can land in
+    a finalizer (and be ignored) or between a lock's acquire and its ``with`` block, so a stop
+    request was occasionally lost or hung the run. Worker processes are stopped first, so none
+    writes into a removed folder.
+    """
+    if multiprocessing.parent_process() is not None:  # a worker (it inherited the handler)
+        os._exit(130)
+    for child in multiprocessing.active_children():
+        child.terminate()
+    for tmp in list(_STAGING):
+        shutil.rmtree(tmp, ignore_errors=True)
+    os.write(2, b"\nsttrack: aborted\n")
+    os._exit(130)
 
 
 @contextmanager
@@ -44,6 +66,7 @@ def staged_output(out: Path, replace_previous_run: bool) -> Iterator[Path]:
                              path=out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    _STAGING.append(tmp)
     try:
         yield tmp
         (tmp / RUN_MARKER).write_text("written by sttrack\n")
@@ -53,6 +76,8 @@ def staged_output(out: Path, replace_previous_run: bool) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        _STAGING.remove(tmp)
 
 
 @dataclasses.dataclass

@@ -19,10 +19,6 @@ from sttrack.experiments import ExperimentConfig
 _DEFAULTS = ExperimentConfig()
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def _d(name: str) -> str:
     return f" [default: {getattr(_DEFAULTS, name)}]."
 
@@ -100,8 +96,10 @@ def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, rep
     if dry_run:
         click.echo(commands_script(plan(tables, config), config, out), nl=False)
         return
-    # SIGTERM (a job scheduler's stop) unwinds like Ctrl-C, so the staging folder is removed.
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    # SIGTERM (a job scheduler's stop): the staging folder is removed, exit status 130.
+    from sttrack.pipeline import abort_on_sigterm
+
+    previous = signal.signal(signal.SIGTERM, abort_on_sigterm)
     try:
         result = run_experiment(tables, out, config, replace_previous_run=replace,
                                 argv=["sttrack", "experiment", *sys.argv[2:]]

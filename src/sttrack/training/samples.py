@@ -301,29 +301,10 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     target_prev = np.where((lab_prev >= 0)[:, None], gt_state[np.maximum(lab_prev, 0)], np.nan)
     own = grid_det[m, t]
 
-    ctx = np.full((s, k), -1, np.int64)
     usable = valid_detections(det)
     db = det.frame_bounds(ts)
-    order = np.argsort(t, kind="stable")
-    frames, first = np.unique(t[order], return_index=True)
-    bounds = np.append(first, s)
-    for j, f in enumerate(frames):
-        rows = order[bounds[j]:bounds[j + 1]]
-        di = np.arange(db[f], db[f + 1])
-        di = di[usable[di]]
-        if len(di) == 0:
-            continue
-        gt_xy = labels.boxes[lab_t[rows], :2]
-        dist = np.hypot(gt_xy[:, None, 0] - det.boxes[di][None, :, 0],
-                        gt_xy[:, None, 1] - det.boxes[di][None, :, 1])
-        ok = dist < config.context_radius_m
-        if config.same_type_context:
-            ok &= labels.types[lab_t[rows]][:, None] == det.types[di][None, :]
-        dist = np.where(ok, dist, np.inf)
-        nearest = np.argsort(dist, axis=1, kind="stable")[:, :k]
-        picked = np.take_along_axis(ok, nearest, axis=1)
-        width = nearest.shape[1]
-        ctx[rows, :width] = np.where(picked, di[nearest], -1)
+    ctx = _contexts(labels.boxes[lab_t, :2], labels.types[lab_t], t, det.boxes[:, :2], det.types,
+                    usable, db, config)
     ctx_label = (ctx >= 0) & (ctx == own[:, None])
     target_t = gt_state[lab_t]
     types = labels.types[lab_t].astype(np.int8)
@@ -333,7 +314,7 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
         matched = np.zeros(len(det), bool)
         matched[det_of_label[det_of_label >= 0]] = True
         f_hist, f_ctx, f_own, f_t = _false_track_samples(
-            det_frame, det_boxes_w, det_speed_w, det.types, usable & ~matched, time_s, config)
+            det_frame, det_boxes_w, det_speed_w, det.types, usable, matched, db, time_s, config)
         if len(f_t):
             f_label = (f_ctx >= 0) & (f_ctx == f_own[:, None])
             nan6 = np.full((len(f_t), 6), np.nan)
@@ -355,8 +336,42 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     )
 
 
+def _contexts(centre_xy: FloatArray, centre_types: np.ndarray, t: np.ndarray,
+              det_xy: FloatArray, det_types: np.ndarray, usable: np.ndarray, db: np.ndarray,
+              config: SampleConfig) -> np.ndarray:
+    """(S, K) context rows of S samples, -1 padded.
+
+    The usable detections of each sample's frame ``t`` (of its type with ``same_type_context``)
+    within ``context_radius_m`` of its centre, nearest first (ties by row). ``centre_xy`` and
+    ``det_xy`` are in one frame; ``db`` holds the detections' per-frame row bounds.
+    """
+    s, k = len(t), config.context_size
+    ctx = np.full((s, k), -1, np.int64)
+    order = np.argsort(t, kind="stable")
+    frames, first = np.unique(t[order], return_index=True)
+    bounds = np.append(first, s)
+    for j, f in enumerate(frames):
+        rows = order[bounds[j]:bounds[j + 1]]
+        di = np.arange(db[f], db[f + 1])
+        di = di[usable[di]]
+        if len(di) == 0:
+            continue
+        xy = centre_xy[rows]
+        dist = np.hypot(xy[:, None, 0] - det_xy[di][None, :, 0],
+                        xy[:, None, 1] - det_xy[di][None, :, 1])
+        ok = dist < config.context_radius_m
+        if config.same_type_context:
+            ok &= centre_types[rows][:, None] == det_types[di][None, :]
+        dist = np.where(ok, dist, np.inf)
+        nearest = np.argsort(dist, axis=1, kind="stable")[:, :k]
+        picked = np.take_along_axis(ok, nearest, axis=1)
+        ctx[rows, :nearest.shape[1]] = np.where(picked, di[nearest], -1)
+    return ctx
+
+
 def _false_track_samples(det_frame: np.ndarray, boxes_w: FloatArray, speed_w: FloatArray,
-                         types: np.ndarray, free: np.ndarray, time_s: FloatArray,
+                         types: np.ndarray, usable: np.ndarray, matched: np.ndarray,
+                         db: np.ndarray, time_s: FloatArray,
                          config: SampleConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                         np.ndarray]:
     """Samples of chains of unmatched detections (``SampleConfig.false_tracks``).
@@ -377,11 +392,11 @@ def _false_track_samples(det_frame: np.ndarray, boxes_w: FloatArray, speed_w: Fl
     gates = np.full(max(int(t) for t in ObjectType) + 1, config.false_link_m[0])
     gates[int(ObjectType.PEDESTRIAN)] = config.false_link_m[1]
     gates[int(ObjectType.CYCLIST)] = config.false_link_m[2]
-    bounds = np.searchsorted(det_frame, np.arange(n_frames + 1))
+    free = usable & ~matched
     chain_of = np.full(len(det_frame), -1, np.int64)
     last_row: list[int] = []  # per chain: its latest detection row
     for f in range(n_frames):
-        rows = np.arange(bounds[f], bounds[f + 1])
+        rows = np.arange(db[f], db[f + 1])
         rows = rows[free[rows]]
         if len(rows) == 0:
             continue
@@ -427,16 +442,7 @@ def _false_track_samples(det_frame: np.ndarray, boxes_w: FloatArray, speed_w: Fl
     dt = time_s[t] - time_s[det_frame[ref]]
     centre = np.where((own >= 0)[:, None], boxes_w[np.maximum(own, 0), :2],
                       boxes_w[ref, :2] + speed_w[ref] * dt[:, None])
-    ctx = np.full((len(t), k), -1, np.int64)
-    for j in range(len(t)):
-        rows = np.arange(bounds[t[j]], bounds[t[j] + 1])
-        d = np.hypot(boxes_w[rows, 0] - centre[j, 0], boxes_w[rows, 1] - centre[j, 1])
-        okc = d < config.context_radius_m
-        if config.same_type_context:
-            okc &= types[rows] == types[ref[j]]
-        rows, d = rows[okc], d[okc]
-        pick = rows[np.argsort(d, kind="stable")[:k]]
-        ctx[j, :len(pick)] = pick
+    ctx = _contexts(centre, types[ref], t, boxes_w[:, :2], types, usable, db, config)
     keep = (ctx >= 0).any(axis=1)  # (an own detection is always in its context)
     return hist[keep], ctx[keep], own[keep], t[keep]
 

@@ -302,8 +302,7 @@ class STTTracker:
         self.hist_time = np.zeros((0, t))
         self.hist_valid = np.zeros((0, t), bool)
         self.size = np.zeros((0, 3))
-        self.pos = np.zeros((0, 2))  # written (smoothed) world x, y, and when it was written
-        self.pos_time = np.zeros(0)
+        self.pos = np.zeros((0, 2))  # written (smoothed) world x, y at the last frame
         self.motion = np.zeros((0, 4))  # written (smoothed) world vx, vy, ax, ay
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
@@ -407,7 +406,7 @@ class STTTracker:
         if mask.all():  # most frames: no track died
             return
         for name in ("hist_rec", "hist_static", "hist_time", "hist_valid", "size", "pos",
-                     "pos_time", "motion"):
+                     "motion"):
             setattr(self, name, getattr(self, name)[mask])
 
     def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
@@ -438,7 +437,7 @@ class STTTracker:
             self.state_w[new, :2] = self.origin[new, :2]
             self.state_w[new, 2:] = 0.0
 
-    def _smooth_positions(self, t_now: float) -> None:
+    def _smooth_positions(self, dt: float) -> None:
         """Sets the written x, y: TSD's position, or an alpha filter of it.
 
         With ``position_smoothing`` < 1 the previous written position moved by TSD's velocity is
@@ -450,10 +449,8 @@ class STTTracker:
         if beta >= 1.0 or len(xy) == 0:
             self.pos = xy.copy()
         else:
-            dt = (t_now - self.pos_time)[:, None]
-            pred = self.pos + self.state_w[:, 2:4] * dt
+            pred = self.pos + self.state_w[:, 2:4] * dt  # NaN rows: tracks born this frame
             self.pos = np.where(np.isfinite(self.pos), beta * xy + (1.0 - beta) * pred, xy)
-        self.pos_time = np.full(len(xy), t_now)
         gamma = self.config.motion_smoothing
         va = self.state_w[:, 2:6]
         if gamma >= 1.0 or len(va) == 0:
@@ -550,11 +547,11 @@ class STTTracker:
             self.hist_valid = np.concatenate([self.hist_valid, hist_valid])
             self.size = np.concatenate([self.size, rec[new, 3:6]])
             self.pos = np.concatenate([self.pos, np.full((b, 2), np.nan)])
-            self.pos_time = np.concatenate([self.pos_time, np.full(b, t_now)])
             self.motion = np.concatenate([self.motion, np.full((b, 4), np.nan)])
 
+        t_prev = self.tau_s  # every live track's position was written at the previous frame
         self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
-        self._smooth_positions(t_now)
+        self._smooth_positions(t_now - t_prev)
         out = np.flatnonzero(self.life.output_mask())
         boxes = self._boxes(out)
         return tracks_table(frame, self.life.id_strings(out), self.life.types[out], boxes,

@@ -207,3 +207,10 @@ def test_false_positive_chains_become_false_tracks():
     np.testing.assert_array_equal(off.ctx_label, s.ctx_label[~false])
     batch = make_batch(s, np.arange(len(s)))
     assert np.isnan(batch["target_t"][false]).all() and np.isfinite(batch["target_t"][~false]).all()
+
+
+@pytest.mark.parametrize("change", [{"false_link_m": (1.0, -1.0, 1.0)},
+                                    {"match_distance_m": (0.0, 1.0, 1.5)}])
+def test_gates_must_be_positive(change):
+    with pytest.raises(ValueError, match="must be > 0"):
+        SampleConfig(**change)

@@ -97,6 +97,8 @@ class SampleConfig(FrozenConfig):
             raise ValueError("track_length, context_size and frame_stride must be >= 1")
         if self.context_radius_m <= 0 or self.max_gap_frames < 0:
             raise ValueError("context_radius_m must be > 0 and max_gap_frames >= 0")
+        if min(self.match_distance_m) <= 0 or min(self.false_link_m) <= 0:
+            raise ValueError("match_distance_m and false_link_m must be > 0")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all lint bench clean
+.PHONY: demo test test-all lint bench clean browser-deps
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,11 @@ test-all: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
+
+# Headless Chromium from Debian for the `sttrack view` browser test (tests/view/test_browser.py,
+# marked slow; skipped with this hint when /usr/bin/chromium is absent). Needs root.
+browser-deps:
+	apt-get update && apt-get install -y --no-install-recommends chromium chromium-driver fonts-dejavu-core
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

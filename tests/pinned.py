@@ -1,0 +1,139 @@
+"""Pinned accuracy figures: compute them, compare them with the pins, re-pin.
+
+The default suite pins the deterministic accuracy of every tracker on one small seeded split
+(``tests/test_pinned_accuracy.py``). Simulation, tracking and evaluation are deterministic (same
+seed, same bytes), so any change to a figure is a change of behaviour: either a bug (the test
+fails, as it should) or an intended change of the world, a tracker's configuration or the shipped
+checkpoint, after which the pins are recomputed with::
+
+    .venv/bin/python -m tests.pinned            # prints the figures and how they differ
+    .venv/bin/python -m tests.pinned --write    # rewrites tests/pinned_accuracy.json
+
+and the re-pin is committed alone, its message naming the commit that moved the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+PINS_PATH = Path(__file__).with_name("pinned_accuracy.json")
+
+SPLIT = {"scenes": 2, "frames": 100, "seed": 42, "detector": "strong"}
+"""The pinned split: 2 x 100 frames of the strong profile, seed 42 (a validation seed)."""
+
+TRACKERS = ("kf", "state-head", "stt")
+CLASSES = ("vehicle", "pedestrian", "cyclist")
+
+ABS_TOL = 1e-9
+"""Float noise only: every pinned figure is a deterministic function of the seed."""
+
+FIGURES = ("num_objects_gt", "mota", "s_mota", "fp", "miss", "mismatch", "motp_vel", "motp_acc")
+
+
+def figures_of(result: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """The pinned figures of one evaluation JSON (DESIGN §4), per class present.
+
+    Args:
+        result: the dict written by ``sttrack eval --json``.
+
+    Returns:
+        ``{class: {figure: value}}`` with the figures of :data:`FIGURES`.
+    """
+    out: dict[str, dict[str, float]] = {}
+    for cls in CLASSES:
+        c = result["classes"].get(cls)
+        if not c:
+            continue
+        out[cls] = {
+            "num_objects_gt": c["num_objects_gt"],
+            "mota": c["mota"], "s_mota": c["s_mota"], "fp": c["fp"], "miss": c["miss"],
+            "mismatch": c["mismatch"],
+            "motp_vel": c["motp_s"]["velocity"]["all"],
+            "motp_acc": c["motp_s"]["acceleration"]["all"],
+        }
+    return out
+
+
+def compute(work_dir: Path | None = None, checkpoint: Path | None = None,
+            trackers: tuple[str, ...] = TRACKERS) -> dict[str, Any]:
+    """Simulates the pinned split, tracks it with every tracker, evaluates it.
+
+    Args:
+        work_dir: scratch folder (default: a temporary one, removed afterwards).
+        checkpoint: STT checkpoint (default: the shipped one).
+        trackers: trackers to run.
+
+    Returns:
+        ``{"split": SPLIT, "trackers": {tracker: {class: {figure: value}}}}``.
+    """
+    if work_dir is None:
+        with tempfile.TemporaryDirectory(prefix="sttrack-pinned-") as tmp:
+            return compute(Path(tmp), checkpoint, trackers)
+    from sttrack.data.simulate import simulate_dataset
+    from sttrack.pipeline import track_and_evaluate
+
+    data_dir = work_dir / "data"
+    simulate_dataset(data_dir, scenes=SPLIT["scenes"], frames=SPLIT["frames"], seed=SPLIT["seed"],
+                     detector=SPLIT["detector"], workers=1, progress=False)
+    runs = track_and_evaluate(data_dir, work_dir / "run", trackers, workers=1,
+                              checkpoint=checkpoint, progress=False)
+    return {"split": dict(SPLIT), "trackers": {r.name: figures_of(r.result) for r in runs}}
+
+
+def load_pins() -> dict[str, Any]:
+    """The pinned figures (``tests/pinned_accuracy.json``)."""
+    pins: dict[str, Any] = json.loads(PINS_PATH.read_text())
+    return pins
+
+
+def differences(got: dict[str, dict[str, float]], want: dict[str, dict[str, float]]) -> list[str]:
+    """Every pinned figure that moved, one line each (empty: all equal up to float noise).
+
+    Args:
+        got: ``{class: {figure: value}}`` just computed.
+        want: the pinned ``{class: {figure: value}}``.
+    """
+    lines = []
+    for cls in sorted(set(got) | set(want)):
+        if cls not in got or cls not in want:
+            lines.append(f"{cls}: present in {'pins' if cls in want else 'run'} only")
+            continue
+        for fig in FIGURES:
+            a, b = got[cls].get(fig), want[cls].get(fig)
+            if a is None or b is None or not math.isclose(a, b, rel_tol=0.0, abs_tol=ABS_TOL):
+                lines.append(f"{cls}.{fig}: pinned {b!r}, got {a!r}")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Recomputes the pinned figures; prints them and their differences, or writes them."""
+    parser = argparse.ArgumentParser(prog="python -m tests.pinned", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--write", action="store_true", help=f"rewrite {PINS_PATH.name}")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="STT checkpoint to use")
+    args = parser.parse_args(argv)
+    data = compute(checkpoint=args.checkpoint)
+    text = json.dumps(data, indent=2, sort_keys=True) + "\n"
+    print(text, end="")
+    if PINS_PATH.exists():
+        pins = load_pins()
+        for name in TRACKERS:
+            for line in differences(data["trackers"].get(name, {}), pins["trackers"].get(name, {})):
+                print(f"{name}: {line}", file=sys.stderr)
+    if args.write:
+        tmp = PINS_PATH.with_name(f".{PINS_PATH.name}.{os.getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(PINS_PATH)
+        print(f"wrote {PINS_PATH}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -142,6 +142,46 @@ def _profile_table() -> dict[str, dict[str, Any]]:
     return tomllib.loads(text)
 
 
+# --- label model (issue 11 item 5; owned with sttrack.data.simulate.labels) ---------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class LabelModel(FrozenConfig):
+    """Annotation error and motion smoothing of the simulated labels (DESIGN §6).
+
+    See :mod:`sttrack.data.simulate.labels` for the model. In a TOML file these are the fields of
+    a ``[labels]`` table.
+
+    Attributes:
+        center_sigma_m: standard deviation of the smooth centre error, per world axis.
+        heading_sigma_rad: standard deviation of the smooth heading error.
+        size_sigma_frac: relative standard deviation of the per-track size error (per dimension).
+        error_corr_s: standard deviation of the Gaussian kernel that smooths the errors in time.
+        speed_window_s: half-width of the local quadratic fit that gives the labelled velocity.
+        accel_window_s: half-width of the local quadratic fit that gives the labelled acceleration.
+    """
+
+    center_sigma_m: float = 0.03
+    heading_sigma_rad: float = 0.01
+    size_sigma_frac: float = 0.01
+    error_corr_s: float = 1.0
+    speed_window_s: float = 0.5
+    accel_window_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("center_sigma_m", "heading_sigma_rad", "size_sigma_frac"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 0.2:
+                raise ValueError(f"labels.{name} must lie in [0, 0.2], got {value}")
+        for name in ("error_corr_s", "speed_window_s", "accel_window_s"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 10.0:
+                raise ValueError(f"labels.{name} must lie in (0, 10] seconds, got {value}")
+
+
+# --- end of the label model ------------------------------------------------------------------
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig(FrozenConfig):
     r"""The simulated world: road map, traffic, pedestrians, sensor, and the detector profile.
@@ -185,6 +225,7 @@ class SimConfig(FrozenConfig):
         occlusion_bins: angular bins of the BEV occlusion raster.
         timestamp_base_micros: timestamp of the first frame of every segment.
         detector: the detector profile.
+        labels: the label model (annotation error, derived motion).
     """
 
     frames: int = 200
@@ -221,6 +262,7 @@ class SimConfig(FrozenConfig):
     timestamp_base_micros: int = 1_600_000_000_000_000
     detector: DetectorProfile = dataclasses.field(
         default_factory=lambda: DetectorProfile.named("strong"))
+    labels: LabelModel = dataclasses.field(default_factory=LabelModel)
 
     def __post_init__(self) -> None:
         if self.frames < 1:

@@ -27,6 +27,7 @@ from sttrack.data.schema import TableKind
 from sttrack.data.simulate import agents, sensor, world
 from sttrack.data.simulate.config import PROFILE_NAMES, DetectorProfile, SimConfig
 from sttrack.data.simulate.detector import SOURCE_CLUTTER, SOURCE_GHOST, ObjectGrid, detect
+from sttrack.data.simulate.labels import label_objects
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import make_pose, wrap_angle
 
@@ -164,13 +165,18 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     points = np.where(labelled, points, 0)
 
     timestamps = cfg.timestamp_base_micros + np.arange(frames, dtype=np.int64) * int(round(dt * 1e6))
-    t_idx, a_idx = np.nonzero(labelled)
+    # labels: annotated boxes and motion derived from them, from a fourth stream (issue 11)
+    lab = label_objects(np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3]), boxes,
+                        labelled, poses, dt, cfg.labels, cfg.range_m)
+    t_idx, a_idx = np.nonzero(lab.kept)
     types = np.asarray([1, 2, 4], np.int8)[cls]
     labels = BoxTable.from_columns(
-        TableKind.LABELS, timestamps[t_idx], boxes[t_idx, a_idx], types[a_idx],
-        speed=speed[t_idx, a_idx], accel=accel[t_idx, a_idx], object_ids=ids[a_idx],
+        TableKind.LABELS, timestamps[t_idx], lab.boxes[t_idx, a_idx], types[a_idx],
+        speed=lab.speed[t_idx, a_idx], accel=lab.accel[t_idx, a_idx], object_ids=ids[a_idx],
         num_lidar_points=points[t_idx, a_idx], difficulty=np.zeros(len(t_idx), np.int8),
-        extra={"sim_visibility": vis[t_idx, a_idx].astype(np.float32)},
+        extra={"sim_visibility": vis[t_idx, a_idx].astype(np.float32),
+               "sim_true_speed_x": speed[t_idx, a_idx, 0], "sim_true_speed_y": speed[t_idx, a_idx, 1],
+               "sim_true_accel_x": accel[t_idx, a_idx, 0], "sim_true_accel_y": accel[t_idx, a_idx, 1]},
     )
 
     grid = ObjectGrid(boxes=boxes, speed=speed, accel=accel, labelled=labelled, points=points,

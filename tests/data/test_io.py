@@ -52,7 +52,6 @@ def _corrupt(path, column, row, value):
         pytest.param(TableKind.DETECTIONS, "center_x", 3, float("nan"), "non-finite", id="nan box"),
         pytest.param(TableKind.LABELS, "width", 2, -1.0, "non-positive size", id="negative size"),
         pytest.param(TableKind.LABELS, "length", 0, 0.0, "non-positive size", id="zero size"),
-        pytest.param(TableKind.LABELS, "object_id", 1, "car", "duplicate object_id", id="duplicate id"),
         pytest.param(TableKind.DETECTIONS, "timestamp_micros", 4, 0, "not sorted", id="unsorted"),
         pytest.param(TableKind.DETECTIONS, "score", 0, 1.5, r"outside \[0, 1\]", id="score > 1"),
         pytest.param(TableKind.DETECTIONS, "type", 0, 9, "unknown object type", id="unknown type"),
@@ -68,6 +67,18 @@ def test_bad_values_name_file_column_and_row(tiny_dataset, kind, column, row, va
     assert info.value.path == str(path)
     assert info.value.column == column
     assert info.value.row == row
+
+
+def test_label_ids_are_unique_within_a_class_and_frame(tiny_dataset):
+    folder = DatasetFolder(tiny_dataset)
+    path = folder.path(TableKind.LABELS, "seg0")
+    # Row 1 is frame 0's pedestrian: the id of frame 0's vehicle on it is another object.
+    _corrupt(path, "object_id", 1, "car")
+    assert folder.read_segment("seg0").labels.object_ids[:2].tolist() == ["car", "car"]
+    _corrupt(path, "type", 1, 1)  # now two vehicles "car" in frame 0
+    with pytest.raises(InputError, match="duplicate object_id 'car' within type 1") as info:
+        folder.read_segment("seg0")
+    assert (info.value.path, info.value.column, info.value.row) == (str(path), "object_id", 1)
 
 
 def test_missing_column_and_unreadable_file(tiny_dataset):

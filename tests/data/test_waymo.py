@@ -563,10 +563,15 @@ def test_duplicate_pose_frame_and_duplicate_box_id(wod_v2, tmp_path):
     path = wod_v2 / "lidar_box" / "segA.parquet"
     t = pq.read_table(path)
     ids = t.column("key.laser_object_id").to_pylist()
-    ids[1] = "car1"  # two boxes with id car1 in frame 0
-    pq.write_table(t.set_column(t.column_names.index("key.laser_object_id"), "key.laser_object_id",
-                                [ids]), path)
-    with pytest.raises(InputError, match="duplicate object id 'car1'") as info:
+    ids[1] = "car1"  # frame 0's pedestrian gets the vehicle's id: another object, no error
+    t = t.set_column(t.column_names.index("key.laser_object_id"), "key.laser_object_id", [ids])
+    pq.write_table(t, path)
+    import_waymo(tmp_path / "ok", wod_v2=wod_v2)
+    types = t.column("[LiDARBoxComponent].type").to_pylist()
+    types[1] = types[0]  # two vehicles with id car1 in frame 0
+    pq.write_table(t.set_column(t.column_names.index("[LiDARBoxComponent].type"),
+                                "[LiDARBoxComponent].type", [types]), path)
+    with pytest.raises(InputError, match="duplicate object id 'car1' within type 1") as info:
         import_waymo(tmp_path / "ds", wod_v2=wod_v2)
     assert (info.value.path, info.value.column, info.value.row) == (str(path), "key.laser_object_id", 1)
     pose = wod_v2 / "vehicle_pose" / "segB.parquet"

@@ -131,9 +131,10 @@ def test_bad_input_is_one_line_error(folders, capsys, kind, message):
     elif kind == "dup_gt":
         lab = seg.labels
         ids = lab.object_ids.copy()
-        ids[1] = ids[0]  # same frame: both rows of the first timestamp
+        types = lab.types.copy()
+        ids[1], types[1] = ids[0], types[0]  # two vehicles with one id in the first frame
         write_table(data.path(TableKind.LABELS, "seg0"), TableKind.LABELS, "seg0",
-                    dataclasses.replace(lab, object_ids=ids))
+                    dataclasses.replace(lab, object_ids=ids, types=types))
     elif kind == "no_files":
         for f in tracks.glob("*.parquet"):
             f.unlink()

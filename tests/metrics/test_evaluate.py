@@ -26,11 +26,18 @@ def tr(t, oid, typ, b, score=0.9, speed=Z2, accel=Z2):
     return (t, oid, typ, b, score, speed, accel)
 
 
-def run(gts, trs, level=2, config=None):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", EvalWarning)
-        return evaluate({"s": labels_table(gts)}, {"s": tracks_table(trs)}, level=level,
-                        config=config).to_json()
+def run(gts, trs, level=2, config=None, warns=None):
+    """DESIGN §4's dict of one segment; ``warns``: the one EvalWarning expected (else none)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", EvalWarning)
+        out = evaluate({"s": labels_table(gts)}, {"s": tracks_table(trs)}, level=level,
+                       config=config).to_json()
+    messages = [str(w.message) for w in caught if issubclass(w.category, EvalWarning)]
+    if warns is None:
+        assert messages == []
+    else:
+        assert len(messages) == 1 and warns in messages[0], messages
+    return out
 
 
 CAR = box(10.0)
@@ -53,10 +60,19 @@ CASES = [
      {"vehicle": {"mota": 1.0}}),
     ("duplicate pred id: the first is kept, the other ignored",
      [gt(T0, "a", V, CAR)], [tr(T0, "t", V, CAR), tr(T0, "t", V, box(40.0))],
-     {"vehicle": {"mota": 1.0, "fp": 0.0}}),
+     {"vehicle": {"mota": 1.0, "fp": 0.0}, "warns": "1 track row(s) in 1 segment(s)"}),
     ("duplicate pred id: a bad first row is not replaced",
      [gt(T0, "a", V, CAR)], [tr(T0, "t", V, box(40.0)), tr(T0, "t", V, CAR)],
-     {"vehicle": {"miss": 1.0}}),
+     {"vehicle": {"miss": 1.0}, "warns": "s: 1"}),
+    ("duplicate pred id: resolved after the score cutoff",  # 0.31..0.80: the second row wins
+     [gt(T0, "a", V, CAR)], [tr(T0, "t", V, box(40.0), 0.3), tr(T0, "t", V, CAR, 0.8)],
+     {"vehicle": {"mota": 1.0, "fp": 0.0, "score_cutoff": 0.31}, "warns": "1 track row"}),
+    ("the same pred id on two classes is two objects",
+     [gt(T0, "a", V, CAR), gt(T0, "b", P, PED)], [tr(T0, "3", V, CAR), tr(T0, "3", P, PED)],
+     {"vehicle": {"mota": 1.0}, "pedestrian": {"mota": 1.0, "fp": 0.0, "miss": 0.0}}),
+    ("the same gt id on two classes is two objects",
+     [gt(T0, "a", V, CAR), gt(T0, "a", P, PED)], [tr(T0, "t", V, CAR), tr(T0, "u", P, PED)],
+     {"vehicle": {"mota": 1.0}, "pedestrian": {"mota": 1.0, "num_objects_gt": 1}}),
     ("gt without lidar points is dropped",
      [gt(T0, "a", V, CAR, points=0), gt(T0, "b", V, box(30.0))],
      [tr(T0, "t", V, CAR), tr(T0, "u", V, box(30.0))],
@@ -89,7 +105,8 @@ CASES = [
 @pytest.mark.parametrize(("gts", "trs", "expected"), [c[1:] for c in CASES],
                          ids=[c[0] for c in CASES])
 def test_rules(gts, trs, expected):
-    classes = run(gts, trs)["classes"]
+    expected = dict(expected)
+    classes = run(gts, trs, warns=expected.pop("warns", None))["classes"]
     for cls, values in expected.items():
         if values is None:
             assert cls not in classes

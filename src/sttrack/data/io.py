@@ -452,8 +452,10 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
         segment: expected segment name (default: the file's stem).
 
     Returns:
-        The rows, sorted by timestamp. Duplicate track ids within a frame are allowed here
-        (the evaluator keeps the first); duplicate label ids are an error.
+        The rows, sorted by timestamp. Duplicate track ids within a class and frame are
+        allowed here (the evaluator warns and, at each score cutoff, uses the first row passing
+        it); a label id repeated within a class and frame is an error (the same id on two
+        classes is two objects, as in Waymo's per-class evaluation).
 
     Raises:
         InputError: naming file, column and row of the first violation.
@@ -494,7 +496,7 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
         _no_nulls(id_col, "object_id", path)
         ids = np.asarray(id_col.to_numpy(zero_copy_only=False), dtype=object)
         if kind is TableKind.LABELS:
-            _check_unique_ids(ts, ids, path)
+            _check_unique_ids(ts, types, ids, path)
         kwargs["object_ids"] = ids
     if kind in (TableKind.DETECTIONS, TableKind.TRACKS):
         score_col = column_as(table, "score", pa.float32(), path)
@@ -570,15 +572,17 @@ def _read_features(table: pa.Table, path: Path) -> np.ndarray:
     return out
 
 
-def _check_unique_ids(ts: np.ndarray, ids: np.ndarray, path: Path) -> None:
+def _check_unique_ids(ts: np.ndarray, types: np.ndarray, ids: np.ndarray, path: Path) -> None:
+    """Label ids are unique within a class and frame (Waymo's per-breakdown LOG(FATAL))."""
     if len(ts) < 2:
         return
-    order = np.lexsort((ids.astype(str), ts))
-    same = (ts[order][1:] == ts[order][:-1]) & (ids[order][1:] == ids[order][:-1])
+    order = np.lexsort((ids.astype(str), types, ts))
+    ts_o, ty_o, id_o = ts[order], types[order], ids[order]
+    same = (ts_o[1:] == ts_o[:-1]) & (ty_o[1:] == ty_o[:-1]) & (id_o[1:] == id_o[:-1])
     if same.any():
         r = int(order[1:][same].min())
-        raise InputError(f"duplicate object_id {ids[r]!r} within frame {ts[r]}", path=path,
-                         column="object_id", row=r)
+        raise InputError(f"duplicate object_id {ids[r]!r} within type {int(types[r])} and frame "
+                         f"{ts[r]}", path=path, column="object_id", row=r)
 
 
 # ---------------------------------------------------------------------------------------------

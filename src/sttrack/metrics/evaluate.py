@@ -32,7 +32,13 @@ from sttrack.metrics.clear import MOTA, best_cutoff_index, clear_counts, float32
 from sttrack.metrics.config import CLASS_KEYS, EvalConfig
 from sttrack.metrics.identity import hota_from_counts, identity_counts, idf1_from_counts
 from sttrack.metrics.matching import NUM_FIELDS
-from sttrack.metrics.sequence import ClassSequence, build_sequences, first_per_frame, id_codes
+from sttrack.metrics.sequence import (
+    ClassSequence,
+    build_sequences,
+    duplicate_count,
+    first_per_frame,
+    id_codes,
+)
 from sttrack.types import TRACKED_TYPES
 
 
@@ -199,11 +205,12 @@ def _check_in_memory(table: BoxTable, where: str, is_labels: bool) -> None:
     if is_labels and table.object_ids is not None and len(table):
         codes = id_codes(table.object_ids)
         ts = table.timestamps_micros
-        dup = ~first_per_frame(ts, codes)
+        dup = ~first_per_frame(ts, codes, table.types)
         if dup.any():
             r = int(np.flatnonzero(dup)[0])
-            raise InputError(f"duplicate object_id {table.object_ids[r]!r} within frame {ts[r]}",
-                             path=where, column="object_id", row=r)
+            raise InputError(f"duplicate object_id {table.object_ids[r]!r} within type "
+                             f"{int(table.types[r])} and frame {ts[r]}", path=where,
+                             column="object_id", row=r)
 
 
 def _frames_of(labels: BoxTable, tracks: BoxTable) -> np.ndarray:
@@ -217,6 +224,18 @@ def _warn_missing(names: list[str], where: str) -> None:
                       f"(all their objects count as misses): {shown}", EvalWarning, stacklevel=3)
 
 
+def _warn_duplicates(counts: dict[str, int], where: str) -> None:
+    """One warning for the tracks tables that repeat an id within a class and frame."""
+    bad = {name: n for name, n in counts.items() if n}
+    if bad:
+        shown = ", ".join(f"{name}: {n}" for name, n in list(bad.items())[:5]) + (
+            ", ..." if len(bad) > 5 else "")
+        warnings.warn(f"{sum(bad.values())} track row(s) in {len(bad)} segment(s) of {where} "
+                      "repeat an object_id within one class and frame (a malformed tracker; at "
+                      "each score cutoff the first such row passing it is used, later ones are "
+                      f"ignored): {shown}", EvalWarning, stacklevel=3)
+
+
 def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, level: int = 2,
              config: EvalConfig | None = None, identity: bool = True,
              identity_cutoffs: tuple[float, ...] | None = None) -> EvalResult:
@@ -225,7 +244,9 @@ def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, 
     Args:
         labels: per segment, its labels table (boxes in the vehicle frame of each timestamp).
         tracks: per segment, its tracks table (same frames). A labelled segment without tracks
-            is evaluated with no predictions (one :class:`EvalWarning`).
+            is evaluated with no predictions (one :class:`EvalWarning`); track rows repeating
+            an id within one class and frame are counted in one :class:`EvalWarning` (at each
+            cutoff the first row passing it is used, DESIGN §5).
         level: difficulty level, 1 or 2.
         config: thresholds (default :class:`EvalConfig`).
         identity: also count IDF1 and HOTA (at the best MOTA cutoffs, or ``identity_cutoffs``).
@@ -250,6 +271,8 @@ def evaluate(labels: Mapping[str, BoxTable], tracks: Mapping[str, BoxTable], *, 
         if n in tracks:
             _check_in_memory(tracks[n], f"tracks[{n!r}]", is_labels=False)
     _warn_missing([n for n in names if n not in tracks], "the tracks mapping")
+    _warn_duplicates({n: duplicate_count(tracks[n]) for n in names if n in tracks},
+                     "the tracks mapping")
     empty = BoxTable.empty(TableKind.TRACKS)
     cache = _SequenceCache()
 
@@ -293,7 +316,8 @@ def _check_track_frames(tracks: BoxTable, frames: np.ndarray, path: Path) -> Non
 
 
 def _load_sequences(name: str, data_dir: str, tracks_dir: str, level: int, config: EvalConfig
-                    ) -> dict[Any, ClassSequence]:
+                    ) -> tuple[dict[Any, ClassSequence], int]:
+    """The prepared segment, and how many of its track rows repeat an id (class and frame)."""
     folder = DatasetFolder(data_dir)
     _, frames, _ = read_poses(folder.path(TableKind.POSES, name), name)
     labels_path = folder.path(TableKind.LABELS, name)
@@ -308,20 +332,21 @@ def _load_sequences(name: str, data_dir: str, tracks_dir: str, level: int, confi
         _check_track_frames(tracks, frames, tracks_path)
     else:
         tracks = BoxTable.empty(TableKind.TRACKS)
-    return build_sequences(labels, tracks, frames, level=level, config=config)
+    return build_sequences(labels, tracks, frames, level=level, config=config), duplicate_count(
+        tracks)
 
 
 def _phase1(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig
-            ) -> tuple[str, EvalResult, dict[Any, ClassSequence]]:
-    """CLEAR counts of one segment, and its prepared sequences for the identity pass."""
-    seqs = _load_sequences(name, data_dir, tracks_dir, level, config)
-    return name, _segment_result(seqs, level, config, None), seqs
+            ) -> tuple[str, EvalResult, dict[Any, ClassSequence], int]:
+    """CLEAR counts of one segment, its sequences for the identity pass, its duplicate rows."""
+    seqs, n_duplicates = _load_sequences(name, data_dir, tracks_dir, level, config)
+    return name, _segment_result(seqs, level, config, None), seqs, n_duplicates
 
 
 def _phase2(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig,
             identity_cutoffs: tuple[float, ...]) -> EvalResult:
     """Identity counts of one segment at the given cutoffs (re-reading it)."""
-    seqs = _load_sequences(name, data_dir, tracks_dir, level, config)
+    seqs, _ = _load_sequences(name, data_dir, tracks_dir, level, config)
     return _segment_result(seqs, level, config, identity_cutoffs, clear=False)
 
 
@@ -380,11 +405,15 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
     # bound) for pass 2, which is cheap; segments beyond the bound are read again.
     cache = _SequenceCache()
     first = EvalResult.zeros(level, config)
+    duplicates: dict[str, int] = {}
     with tqdm(total=len(names), desc="eval: MOTA sweep", unit="seg", disable=not progress) as bar:
-        for name, result, seqs in parallel_map(partial(_phase1, **common), names, workers):
+        for name, result, seqs, n_duplicates in parallel_map(partial(_phase1, **common), names,
+                                                             workers):
             first = first.merge(result)
             cache.put(name, seqs)
+            duplicates[name] = n_duplicates
             bar.update(1)
+    _warn_duplicates(duplicates, str(tracks_root))
     cutoffs = first.best_cutoffs()
     second = EvalResult.zeros(level, config, cutoffs)
     with tqdm(total=len(names), desc="eval: IDF1/HOTA", unit="seg", disable=not progress) as bar:

@@ -25,7 +25,7 @@ from sttrack.metrics.matching import (
     max_frame_sizes,
     sparse_max_matching,
 )
-from sttrack.metrics.sequence import ClassSequence
+from sttrack.metrics.sequence import ClassSequence, used_at_cutoff
 
 H_TP, H_FN, H_FP, H_ASS = range(4)
 """Columns of the HOTA counts: TP, FN, FP and Σ_TP A(c) (fixed point), one row per α."""
@@ -192,16 +192,16 @@ def identity_counts(seq: ClassSequence, cutoff: float, alphas: np.ndarray
 
     Args:
         seq: the sequence; gts that do not count at the level are left out, preds with a score
-            below ``cutoff`` too.
+            below ``cutoff`` too, and so are repeats of an id within a frame among the preds
+            passing the cutoff (the first in file order is used).
         cutoff: score cutoff (compared in float32, like the scores).
         alphas: (A,) HOTA localisation thresholds.
 
     Returns:
         ``identity`` (3,) int64 IDTP, IDFN, IDFP and ``hota`` (A, 4) int64 (columns ``H_*``).
     """
-    cut = float(np.float32(cutoff))
     gt_use = seq.gt_counts.astype(bool)
-    pr_use = seq.pr_score >= cut
+    pr_use = used_at_cutoff(seq.pr_off, seq.pr_code, seq.pr_score, cutoff)
     edge_use = gt_use[seq.edge_gt] & pr_use[seq.edge_pr] if len(seq.edge_gt) else np.zeros(0, bool)
     return _identity_kernel(
         seq.gt_off, seq.gt_code, gt_use, seq.n_gt_codes, seq.pr_off, seq.pr_code, pr_use,

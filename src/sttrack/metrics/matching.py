@@ -319,12 +319,17 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
           cutoffs: np.ndarray, motmetrics_compat: bool = False) -> np.ndarray:
     """Waymo CLEAR-MOT counts of one segment and class at every score cutoff, in one pass.
 
-    Per frame, the pairs that can match and the number of preds above each cutoff are found
-    once. A pair that is the only can-match pair of both its gt and its pred (the common case)
-    is matched at exactly the cutoffs its pred passes, whatever the memory, so only its mismatch
-    test and memory update run per cutoff, over contiguous memory; its other counts are added
-    to all those cutoffs at once through difference arrays. The other pairs go through the full
-    per-cutoff matching. Counts use the memory before the frame; it is updated afterwards.
+    Per frame, the pairs that can match and the cutoffs at which each pred is used are found
+    once. A pred is used at cutoff c iff its score is ≥ c and no earlier row of the frame with
+    the same id has a score ≥ c (Waymo resolves duplicate ids after the score filter: the first
+    row passing c wins, later ones are neither matched nor FPs), so each pred row is used at a
+    contiguous range of cutoffs, ``[k_lo, k_hi]``, and the rows of one id have disjoint ranges.
+    A pair that is the only can-match pair of both its gt and its pred (the common case) is
+    matched at exactly the cutoffs its pred is used at, whatever the memory, so only its
+    mismatch test and memory update run per cutoff, over contiguous memory; its other counts,
+    like every pred's FP and every gt's miss, are added to all those cutoffs at once through
+    difference arrays. The other pairs go through the full per-cutoff matching. Counts use the
+    memory before the frame; it is updated afterwards.
 
     Args:
         gt_off: (F + 1,) frame offsets of the gt rows.
@@ -333,7 +338,8 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
             unmatched gt above it is neither a miss nor counted).
         gt_bin: (G,) MOTP_S speed bin of the gt: 0 static, 1 slow, 2 fast.
         n_gt_codes: number of gt ids.
-        pr_off: (F + 1,) frame offsets of the pred rows (at most one row per id and frame).
+        pr_off: (F + 1,) frame offsets of the pred rows (in file order within a frame; an id
+            may repeat within a frame, see above).
         pr_code: (P,) pred id codes in ``[0, n_pr_codes)``.
         pr_score: (P,) scores.
         n_pr_codes: number of pred ids.
@@ -356,7 +362,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     n_frames = len(gt_off) - 1
     n_cut = len(cutoffs)
     acc = np.zeros((n_cut, NUM_FIELDS), np.int64)
-    diff = np.zeros((n_cut + 1, NUM_FIELDS), np.int64)  # counts added to cutoffs [0, k]
+    diff = np.zeros((n_cut + 1, NUM_FIELDS), np.int64)  # diff[k] is added to cutoffs >= k
     gt_mem = np.full((n_gt_codes, n_cut), -1, np.int64)  # code-major: cutoffs contiguous
     pr_mem = np.full((n_pr_codes, n_cut), -1, np.int64)
     gt_present = np.zeros(n_gt_codes, np.bool_)
@@ -368,7 +374,6 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     deg_g = np.zeros(max_g, np.int64)
     deg_p = np.zeros(max_p, np.int64)
     iso_e = np.empty(max_e, np.int64)  # frame-local edges matched at every cutoff <= their pred's
-    iso_k = np.empty(max_e, np.int64)  # ... last cutoff index
     cx_e = np.empty(max_e, np.int64)  # the other can-match edges (full per-cutoff matching)
     cx_g = np.empty(max_g, np.int64)  # local gts of those edges
     cx_first = np.empty(max_g + 1, np.int64)
@@ -382,7 +387,14 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     loc_edge = np.full(max_g, -1, np.int64)
     work = np.zeros(4 * (max_g + max_p) + 1, np.int64)
     work[2 * (len(work) // 4):3 * (len(work) // 4)] = -1
-    n_active = np.empty(n_cut, np.int64)
+    # Per frame-local pred row: the cutoff indices [k_lo, k_hi] at which it is used, the next
+    # row of the frame with the same id (-1: none) and, for an id's first row, its last row and
+    # the highest score of its rows so far.
+    k_lo = np.empty(max_p, np.int64)
+    k_hi = np.empty(max_p, np.int64)
+    next_same = np.empty(max_p, np.int64)
+    last_same = np.empty(max_p, np.int64)
+    max_same = np.empty(max_p)
     for f in range(n_frames):
         g0 = gt_off[f]
         ng = gt_off[f + 1] - g0
@@ -395,18 +407,30 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
             gt_present[gt_code[g0 + i]] = True
             if gt_counts[g0 + i]:
                 n_counted += 1
+        diff[0, F_NUM_GT] += n_counted
+        diff[0, F_MISS] += n_counted
+        # The cutoffs at which each pred is used; every used pred is an FP until matched.
         for j in range(npr):
-            pr_row_of[pr_code[p0 + j]] = p0 + j
-        # Number of preds at or above each cutoff.
-        scores = np.sort(pr_score[p0:p0 + npr])
-        j = 0
-        for k in range(n_cut):
-            while j < npr and scores[j] < cutoffs[k]:
-                j += 1
-            n_active[k] = npr - j
-            acc[k, F_NUM_GT] += n_counted
-            acc[k, F_MISS] += n_counted
-            acc[k, F_FP] += n_active[k]
+            pc = pr_code[p0 + j]
+            score = pr_score[p0 + j]
+            k_hi[j] = np.searchsorted(cutoffs, score, side="right") - 1
+            next_same[j] = -1
+            head = pr_row_of[pc]
+            if head < 0:
+                pr_row_of[pc] = p0 + j
+                k_lo[j] = 0
+                last_same[j] = j
+                max_same[j] = score
+            else:
+                h = head - p0
+                # Used only at the cutoffs above every earlier row's score.
+                k_lo[j] = np.searchsorted(cutoffs, max_same[h], side="right")
+                max_same[h] = max(max_same[h], score)
+                next_same[last_same[h]] = j
+                last_same[h] = j
+            if k_lo[j] <= k_hi[j]:
+                diff[k_lo[j], F_FP] += 1
+                diff[k_hi[j] + 1, F_FP] -= 1
         # Split the can-match edges into isolated pairs and the rest.
         for e in range(ne):
             if edge_ok[e0 + e]:
@@ -422,10 +446,8 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
             i = edge_gt[ge] - g0
             j = edge_pr[ge] - p0
             if deg_g[i] == 1 and deg_p[j] == 1:
-                kp = np.searchsorted(cutoffs, pr_score[edge_pr[ge]], side="right") - 1
-                if kp >= 0:
+                if k_lo[j] <= k_hi[j]:
                     iso_e[n_iso] = e
-                    iso_k[n_iso] = kp
                     n_iso += 1
             else:
                 if n_cxg == 0 or cx_g[n_cxg - 1] != i:
@@ -443,15 +465,16 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
         for t in range(n_iso):
             ge = e0 + iso_e[t]
             r = edge_gt[ge]
-            kp = iso_k[t]
+            lo = k_lo[edge_pr[ge] - p0]
+            hi = k_hi[edge_pr[ge] - p0]
             gc = gt_code[r]
             pc = pr_code[edge_pr[ge]]
             b = gt_bin[r]
-            _add_match(diff, 0, 1, gt_counts[r], b, edge_iou[ge], edge_err, edge_large, ge)
-            _add_match(diff, kp + 1, -1, gt_counts[r], b, edge_iou[ge], edge_err, edge_large, ge)
+            _add_match(diff, lo, 1, gt_counts[r], b, edge_iou[ge], edge_err, edge_large, ge)
+            _add_match(diff, hi + 1, -1, gt_counts[r], b, edge_iou[ge], edge_err, edge_large, ge)
             gm = gt_mem[gc]
             pm = pr_mem[pc]
-            for k in range(kp + 1):
+            for k in range(lo, hi + 1):
                 if gm[k] >= 0 and gm[k] != pc:
                     acc[k, F_MISMATCH] += 1
                 og = pm[k]
@@ -461,16 +484,18 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
         if n_cx:
             for k in range(n_cut):
                 cx_n[k] = 0
-                cut = cutoffs[k]
                 # 1. Keep pairs of the memory whose ids are present and can match.
                 for q in range(n_cxg):
                     i = cx_g[q]
                     pc = gt_mem[gt_code[g0 + i], k]
-                    if pc < 0:
+                    if pc < 0 or pr_row_of[pc] < 0:
                         continue
-                    prow = pr_row_of[pc]
-                    if prow < 0 or pr_score[prow] < cut or m_row[prow - p0] >= 0:
+                    jj = pr_row_of[pc] - p0  # the row of that id used at this cutoff, if any
+                    while jj >= 0 and not k_lo[jj] <= k <= k_hi[jj]:
+                        jj = next_same[jj]
+                    if jj < 0 or m_row[jj] >= 0:
                         continue
+                    prow = p0 + jj
                     for t in range(cx_first[q], cx_first[q + 1]):
                         e = cx_e[t]
                         if edge_pr[e0 + e] == prow:
@@ -485,7 +510,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
                     ge = e0 + e
                     i = edge_gt[ge] - g0
                     j = edge_pr[ge] - p0
-                    if m_col[i] >= 0 or m_row[j] >= 0 or pr_score[edge_pr[ge]] < cut:
+                    if m_col[i] >= 0 or m_row[j] >= 0 or not k_lo[j] <= k <= k_hi[j]:
                         continue
                     rem_r[n_rem] = i
                     rem_c[n_rem] = j
@@ -528,7 +553,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
             ge = e0 + iso_e[t]
             gc = gt_code[edge_gt[ge]]
             pc = pr_code[edge_pr[ge]]
-            for k in range(iso_k[t] + 1):
+            for k in range(k_lo[edge_pr[ge] - p0], k_hi[edge_pr[ge] - p0] + 1):
                 _remember(gt_mem, pr_mem, gc, pc, k, motmetrics_compat)
         if n_cx:
             for k in range(n_cut):

@@ -24,8 +24,12 @@ from sttrack.types import TRACKED_TYPES, Difficulty, ObjectType
 class ClassSequence:
     """Ground truth and predictions of one class in one segment, with their pair graph.
 
-    Rows are grouped by frame (``*_off`` are (F + 1,) offsets); a pred id occurs at most once
-    per frame. Edges are the (gt, pred) pairs of a frame with similarity > 0, sorted by gt row.
+    Rows are grouped by frame (``*_off`` are (F + 1,) offsets), in file order within a frame.
+    Ids are those of this one class (Waymo evaluates each class as its own breakdown). A gt id
+    occurs at most once per frame; a pred id may repeat (a malformed tracker): at each score
+    cutoff the first of its rows passing the cutoff is used and the later ones are ignored
+    (:func:`~sttrack.metrics.matching.sweep`, :func:`used_at_cutoff`). Edges are the (gt, pred)
+    pairs of a frame with similarity > 0, sorted by gt row.
 
     Attributes:
         gt_off: (F + 1,) int64.
@@ -182,18 +186,62 @@ def id_codes(object_ids: np.ndarray) -> np.ndarray:
     return np.asarray(encoded.indices.to_numpy(zero_copy_only=False), np.int64)
 
 
-def first_per_frame(timestamps_micros: np.ndarray, codes: np.ndarray) -> np.ndarray:
-    """(R,) bool: the first row of each (timestamp, id code); later duplicates are dropped."""
+def first_per_frame(timestamps_micros: np.ndarray, codes: np.ndarray,
+                    types: np.ndarray | None = None) -> np.ndarray:
+    """(R,) bool: the first row of each (timestamp, type, id code); False for later duplicates.
+
+    Args:
+        timestamps_micros: (R,) frame of each row.
+        codes: (R,) int64 id codes (:func:`id_codes`).
+        types: (R,) object types; ``None``: one class (ids are compared within a class, so
+            the same id on two types is two objects).
+    """
     if len(timestamps_micros) == 0:
         return np.zeros(0, bool)
     ts = timestamps_micros.astype(np.int64)
     frame_index = np.concatenate([[0], np.cumsum(ts[1:] != ts[:-1])]) if np.all(
         ts[1:] >= ts[:-1]) else np.unique(ts, return_inverse=True)[1].reshape(-1)
     key = frame_index.astype(np.int64) * (int(codes.max()) + 1) + codes
+    if types is not None:
+        type_code = np.unique(types, return_inverse=True)[1].reshape(-1).astype(np.int64)
+        key = key * (int(type_code.max()) + 1) + type_code
     _, first = np.unique(key, return_index=True)  # stable sort: the first occurrence
     keep = np.zeros(len(timestamps_micros), bool)
     keep[first] = True
     return keep
+
+
+def used_at_cutoff(pr_off: np.ndarray, pr_code: np.ndarray, pr_score: np.ndarray,
+                   cutoff: float) -> np.ndarray:
+    """(P,) bool: the preds used at one score cutoff (Waymo's duplicate rule, DESIGN §5).
+
+    A pred is used iff its score is ≥ ``cutoff`` and no earlier row of its frame with the same
+    id also is: duplicates are resolved after the score filter.
+
+    Args:
+        pr_off: (F + 1,) frame offsets of the preds.
+        pr_code: (P,) pred id codes.
+        pr_score: (P,) scores (float32 values).
+        cutoff: the cutoff, compared in float32 like the scores.
+    """
+    passing = pr_score >= float(np.float32(cutoff))
+    used = np.zeros(len(pr_code), bool)
+    rows = np.flatnonzero(passing)
+    if len(rows) == 0:
+        return used
+    frame_of = np.repeat(np.arange(len(pr_off) - 1, dtype=np.int64), np.diff(pr_off))
+    key = frame_of[rows] * (int(pr_code.max()) + 1) + pr_code[rows]
+    _, first = np.unique(key, return_index=True)
+    used[rows[first]] = True
+    return used
+
+
+def duplicate_count(table: BoxTable) -> int:
+    """Rows of a tracks table that repeat an earlier row's id within one class and frame."""
+    if table.object_ids is None or len(table) == 0:
+        return 0
+    return int((~first_per_frame(table.timestamps_micros, id_codes(table.object_ids),
+                                 table.types)).sum())
 
 
 def _compact(codes: np.ndarray) -> tuple[np.ndarray, int]:
@@ -230,11 +278,11 @@ def build_sequences(labels: BoxTable, tracks: BoxTable, frames_micros: np.ndarra
     gt_keep = labels.num_lidar_points > 0
     gt_codes = id_codes(labels.object_ids)
     pr_codes = id_codes(tracks.object_ids)
-    pr_keep = first_per_frame(tracks.timestamps_micros, pr_codes)
     out = {}
     for object_type in TRACKED_TYPES:
+        # Every row of the class: duplicate pred ids are resolved per cutoff by the kernels.
         g = gt_keep & (labels.types == object_type)
-        p = pr_keep & (tracks.types == object_type)
+        p = tracks.types == object_type
         out[object_type] = _build(labels.take(g), gt_codes[g], tracks.take(p), pr_codes[p],
                                   frames_micros, level, config, object_type)
     return out

@@ -211,7 +211,8 @@ def read_lidar_box(paths: list[Path], segment: str, frame_ts: np.ndarray) -> Box
 
     Raises:
         InputError: missing or null required values, non-finite boxes, non-positive sizes,
-            unknown types, bad difficulty, negative point counts, duplicate ids in a frame, or a
+            unknown types, bad difficulty, negative point counts, an id repeated within a class
+            and frame, or a
             box at a timestamp that has no pose.
     """
     parts = []
@@ -248,16 +249,19 @@ def read_lidar_box(paths: list[Path], segment: str, frame_ts: np.ndarray) -> Box
     boxes = np.concatenate([p[4] for p in parts])
     motion = np.concatenate([p[5] for p in parts])
     boxes[:, 6] = wrap_angle(boxes[:, 6])
+    types = np.concatenate([p[6] for p in parts])
     if len(ts) > 1:
-        order = np.lexsort((ids.astype(str), ts))
-        same = (ts[order][1:] == ts[order][:-1]) & (ids[order][1:] == ids[order][:-1])
+        # Ids are unique within a class and frame (the same id on two classes is two objects).
+        order = np.lexsort((ids.astype(str), types, ts))
+        ts_o, ty_o, id_o = ts[order], types[order], ids[order]
+        same = (ts_o[1:] == ts_o[:-1]) & (ty_o[1:] == ty_o[:-1]) & (id_o[1:] == id_o[:-1])
         if same.any():
             k = int(order[1:][same].min())
             where = [(p[0], int(r)) for p in parts for r in p[1]]
-            raise InputError(f"duplicate object id {ids[k]!r} within frame {ts[k]}",
-                             path=where[k][0], column=OBJECT_ID, row=where[k][1])
+            raise InputError(f"duplicate object id {ids[k]!r} within type {int(types[k])} and "
+                             f"frame {ts[k]}", path=where[k][0], column=OBJECT_ID, row=where[k][1])
     return BoxTable.from_columns(
-        TableKind.LABELS, ts, boxes, np.concatenate([p[6] for p in parts]),
+        TableKind.LABELS, ts, boxes, types,
         speed=motion[:, :2], accel=motion[:, 2:], object_ids=ids,
         num_lidar_points=np.concatenate([p[7] for p in parts]),
         difficulty=np.concatenate([p[8] for p in parts]),

@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "experiment": ("sttrack.commands.experiment", "experiment", "Reproduce the paper's tables."),
     "import-waymo": ("sttrack.commands.waymo", "import_waymo", "Import Waymo Open Dataset files."),
     "export-waymo": ("sttrack.commands.waymo", "export_waymo", "Export tracks as Waymo v1 Objects."),
+    "view": ("sttrack.commands.view", "view", "HTML replay and MCAP (Foxglove) of tracks."),
 }
 
 

@@ -1,0 +1,263 @@
+"""The MCAP replay: a scene as Foxglove protobuf messages, one topic per layer.
+
+Topics (every message stamped with its frame's ``timestamp_micros``, in nanoseconds):
+
+* ``/tf`` — ``foxglove.FrameTransform`` per frame: parent ``world``, child ``vehicle`` (the
+  frame's ``world_from_vehicle``), so Foxglove can show the scene in either frame;
+* ``/ego`` — ``foxglove.SceneUpdate``: the ego's box at the vehicle origin;
+* ``/labels``, ``/detections``, ``/tracks/<name>`` — ``foxglove.SceneUpdate`` per frame: one
+  entity per box in the ``vehicle`` frame (as in the files) with a cube (centre, yaw, length x
+  width x height), a velocity arrow (1 s long) and a text (id, speed), and the box's class,
+  score, speed, acceleration and evaluation status as metadata;
+* ``/tracks/<name>/events`` — ``foxglove.SceneUpdate`` per frame: id switches (red), false
+  positives (orange) and misses (magenta) at MOTA's best cutoff, with a text saying which.
+
+Each update first deletes every entity of its topic, so a frame shows exactly its own boxes.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from foxglove_schemas_protobuf.ArrowPrimitive_pb2 import ArrowPrimitive
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf.timestamp_pb2 import Timestamp
+from mcap_protobuf.writer import Writer
+
+from sttrack.data.io import BoxTable, umask_mode
+from sttrack.types import ObjectType
+from sttrack.view.events import GT_MISS, PR_FP, PR_MATCHED, PR_UNUSED
+from sttrack.view.scene import Scene
+
+WORLD_FRAME = "world"
+VEHICLE_FRAME = "vehicle"
+EGO_SIZE_M = (4.8, 2.1, 1.7)
+"""Length, width and height of the ego box drawn on ``/ego``."""
+_STATUS = {PR_UNUSED: "not evaluated", PR_MATCHED: "matched", PR_FP: "false positive"}
+
+
+def topic_name(name: str) -> str:
+    """A tracker name as a topic path component (letters, digits, ``_``, ``-`` and ``.``)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
+
+
+def _stamp(timestamp_micros: int) -> Timestamp:
+    return Timestamp(seconds=timestamp_micros // 1_000_000,
+                     nanos=(timestamp_micros % 1_000_000) * 1000)
+
+
+def _yaw_quaternion(yaw_rad: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw_rad / 2)), w=float(np.cos(yaw_rad / 2)))
+
+
+def rotation_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) unit quaternion of a 3x3 rotation matrix (w ≥ 0)."""
+    m = np.asarray(rot, np.float64)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = (s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = ((m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s)
+    arr = np.asarray(q) / np.linalg.norm(q)
+    if arr[3] < 0:
+        arr = -arr
+    return float(arr[0]), float(arr[1]), float(arr[2]), float(arr[3])
+
+
+def id_color(index: int, alpha: float = 0.6) -> Color:
+    """A stable colour per id index (golden-angle hues, as the HTML replay)."""
+    import colorsys
+
+    r, g, b = colorsys.hls_to_rgb(((index * 137.508) % 360) / 360, 0.58, 0.75)
+    return Color(r=r, g=g, b=b, a=alpha)
+
+
+_GT_COLOR = Color(r=0.9, g=0.9, b=0.9, a=0.25)
+_DET_RGB = (0.35, 0.67, 1.0)
+_EVENT_COLORS = {"id switch": Color(r=1.0, g=0.16, b=0.16, a=0.9),
+                 "false positive": Color(r=1.0, g=0.62, b=0.1, a=0.9),
+                 "miss": Color(r=1.0, g=0.24, b=0.95, a=0.9)}
+
+
+def _fmt(v: float) -> str:
+    return "null" if np.isnan(v) else f"{v:.3f}"
+
+
+def _box_entity(ts: int, entity_id: str, box: np.ndarray, color: Color, label: str | None,
+                speed: np.ndarray, metadata: dict[str, str], scale: float = 1.0) -> SceneEntity:
+    """One box as an entity: cube, velocity arrow (if any motion) and text."""
+    x, y, z, length, width, height, yaw = (float(v) for v in box)
+    entity = SceneEntity(
+        timestamp=_stamp(ts), frame_id=VEHICLE_FRAME, id=entity_id,
+        metadata=[KeyValuePair(key=k, value=v) for k, v in metadata.items()],
+        cubes=[CubePrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z),
+                                       orientation=_yaw_quaternion(yaw)),
+                             size=Vector3(x=length * scale, y=width * scale, z=height * scale),
+                             color=color)])
+    v = np.nan_to_num(speed)
+    norm = float(np.hypot(v[0], v[1]))
+    if norm > 0.05:
+        entity.arrows.append(ArrowPrimitive(
+            pose=Pose(position=Vector3(x=x, y=y, z=z + height / 2),
+                      orientation=_yaw_quaternion(float(np.arctan2(v[1], v[0])))),
+            shaft_length=max(norm - 0.3, 0.05), shaft_diameter=0.1, head_length=0.3,
+            head_diameter=0.3, color=Color(r=color.r, g=color.g, b=color.b, a=1.0)))
+    if label:
+        entity.texts.append(TextPrimitive(
+            pose=Pose(position=Vector3(x=x, y=y, z=z + height / 2 + 0.5),
+                      orientation=Quaternion(w=1.0)),
+            billboard=True, font_size=12.0, scale_invariant=True,
+            color=Color(r=1.0, g=1.0, b=1.0, a=1.0), text=label))
+    return entity
+
+
+def _frame_update(ts: int, entities: list[SceneEntity]) -> SceneUpdate:
+    return SceneUpdate(
+        deletions=[SceneEntityDeletion(timestamp=_stamp(ts), type=SceneEntityDeletion.Type.ALL)],
+        entities=entities)
+
+
+def _class_name(t: int) -> str:
+    try:
+        return ObjectType(int(t)).key
+    except ValueError:
+        return str(int(t))
+
+
+def _motion_metadata(table: BoxTable, r: int) -> dict[str, str]:
+    meta = {"class": _class_name(int(table.types[r])),
+            "speed_x": _fmt(table.speed[r, 0]), "speed_y": _fmt(table.speed[r, 1]),
+            "accel_x": _fmt(table.accel[r, 0]), "accel_y": _fmt(table.accel[r, 1])}
+    if table.scores is not None:
+        meta["score"] = f"{float(table.scores[r]):.3f}"
+    return meta
+
+
+def scene_messages(scene: Scene) -> Iterator[tuple[str, object, int]]:
+    """Every message of a scene's MCAP file, as ``(topic, message, timestamp_micros)``."""
+    ts_all = [int(t) for t in scene.timestamps_micros]
+    offsets = {}
+    if scene.labels is not None:
+        offsets["labels"] = scene.frame_offsets(scene.labels)
+    offsets["detections"] = scene.frame_offsets(scene.detections)
+    track_off = [scene.frame_offsets(t.tracks) for t in scene.trackers]
+    id_index = []
+    for t in scene.trackers:
+        assert t.tracks.object_ids is not None
+        names: dict[str, int] = {}
+        id_index.append(np.array([names.setdefault(str(i), len(names))
+                                  for i in t.tracks.object_ids], np.int64))
+    for f, ts in enumerate(ts_all):
+        pose = scene.world_from_vehicle[f]
+        qx, qy, qz, qw = rotation_quaternion(pose[:3, :3])
+        yield "/tf", FrameTransform(
+            timestamp=_stamp(ts), parent_frame_id=WORLD_FRAME, child_frame_id=VEHICLE_FRAME,
+            translation=Vector3(x=float(pose[0, 3]), y=float(pose[1, 3]), z=float(pose[2, 3])),
+            rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)), ts
+        length, width, height = EGO_SIZE_M
+        yield "/ego", _frame_update(ts, [_box_entity(
+            ts, "ego", np.array([0.0, 0.0, height / 2, length, width, height, 0.0]),
+            Color(r=0.24, g=0.86, b=0.52, a=0.7), None, np.zeros(2), {})]), ts
+        if scene.labels is not None:
+            lab = scene.labels
+            assert lab.object_ids is not None
+            off = offsets["labels"]
+            yield "/labels", _frame_update(ts, [
+                _box_entity(ts, f"gt/{lab.object_ids[r]}", lab.boxes[r], _GT_COLOR,
+                            str(lab.object_ids[r]), lab.speed[r],
+                            {"object_id": str(lab.object_ids[r]), **_motion_metadata(lab, r)})
+                for r in range(off[f], off[f + 1])]), ts
+        det = scene.detections
+        off = offsets["detections"]
+        assert det.scores is not None
+        yield "/detections", _frame_update(ts, [
+            _box_entity(ts, f"det/{r - off[f]}", det.boxes[r],
+                        Color(r=_DET_RGB[0], g=_DET_RGB[1], b=_DET_RGB[2],
+                              a=0.1 + 0.6 * float(det.scores[r])),
+                        None, det.speed[r], _motion_metadata(det, r))
+            for r in range(off[f], off[f + 1])]), ts
+        for k, tracker in enumerate(scene.trackers):
+            tab, off, ev = tracker.tracks, track_off[k], tracker.events
+            assert tab.object_ids is not None
+            topic = f"/tracks/{topic_name(tracker.name)}"
+            entities = []
+            events = []
+            seen: set[str] = set()
+            for r in range(off[f], off[f + 1]):
+                oid = str(tab.object_ids[r])
+                # Entity ids must be unique per update; a duplicated track id keeps its row.
+                entity_id = f"trk/{oid}" if oid not in seen else f"trk/{oid}#{r - off[f]}"
+                seen.add(oid)
+                meta = {"object_id": oid, **_motion_metadata(tab, r)}
+                if ev is not None:
+                    meta["status"] = _STATUS[int(ev.track_status[r])]
+                    meta["id_switch"] = str(int(ev.mismatches[r]) > 0).lower()
+                    if ev.track_gt[r] >= 0 and scene.labels is not None:
+                        assert scene.labels.object_ids is not None
+                        meta["matched_gt"] = str(scene.labels.object_ids[ev.track_gt[r]])
+                    kinds = (["id switch"] if ev.mismatches[r] > 0 else []) + (
+                        ["false positive"] if ev.track_status[r] == PR_FP else [])
+                    for kind in kinds:
+                        events.append(_box_entity(ts, f"{kind}/{r - off[f]}", tab.boxes[r],
+                                                  _EVENT_COLORS[kind], f"{kind} {oid}",
+                                                  np.zeros(2), {"event": kind, "object_id": oid},
+                                                  scale=1.3))
+                # A track below the score cutoff is drawn fainter: the evaluation ignores it.
+                used = ev is None or ev.track_status[r] != PR_UNUSED
+                entities.append(_box_entity(ts, entity_id, tab.boxes[r],
+                                            id_color(int(id_index[k][r]), 0.6 if used else 0.2),
+                                            oid, tab.speed[r], meta))
+            yield topic, _frame_update(ts, entities), ts
+            if ev is not None and scene.labels is not None:
+                lab = scene.labels
+                assert lab.object_ids is not None
+                loff = offsets["labels"]
+                for r in range(loff[f], loff[f + 1]):
+                    if ev.gt_status[r] == GT_MISS:
+                        oid = str(lab.object_ids[r])
+                        events.append(_box_entity(ts, f"miss/{oid}", lab.boxes[r],
+                                                  _EVENT_COLORS["miss"], f"miss {oid}",
+                                                  np.zeros(2), {"event": "miss", "object_id": oid},
+                                                  scale=1.3))
+                yield f"{topic}/events", _frame_update(ts, events), ts
+
+
+def write_mcap(scene: Scene, path: str | Path) -> None:
+    """Writes a scene's MCAP file atomically (a temporary name in the target folder, renamed)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, umask_mode())
+    try:
+        with os.fdopen(fd, "wb") as f:
+            writer = Writer(f)
+            for topic, message, ts in scene_messages(scene):
+                writer.write_message(topic, message, log_time=ts * 1000, publish_time=ts * 1000)
+            writer.finish()
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -9,17 +9,46 @@ from hypothesis import strategies as st
 from sttrack.geometry.iou import bev_corners, bev_giou, bev_intersection, bev_iou, giou_3d, iou_3d
 
 
+def _corners(box):
+    """(4, 2) ground-plane corners built here, not with the project's bev_corners: a rectangle
+    of length l along the heading, width w across it, rotated by +yaw (counter-clockwise)."""
+    x, y, _, length, width, _, yaw = (float(v) for v in box)
+    local = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [length / 2, width / 2]
+    rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    return local @ rot.T + [x, y]
+
+
 def _poly(box):
-    return shapely.Polygon(bev_corners(np.asarray(box)[None])[0])
+    return shapely.Polygon(_corners(box))
+
+
+def _inside(inner, outer, tol=1e-12):
+    """Whether every corner of rectangle ``inner`` lies in rectangle ``outer`` (half-plane test)."""
+    co = _corners(outer)
+    for p in _corners(inner):
+        for k in range(4):
+            e = co[(k + 1) % 4] - co[k]
+            if e[0] * (p[1] - co[k][1]) - e[1] * (p[0] - co[k][0]) < -tol * max(1.0, np.hypot(*e)):
+                return False
+    return True
+
+
+def _bev_intersection_ref(a, b):
+    """Intersection area of two rectangles: shapely, except for nesting, which shapely 2.2
+    gets wrong when the nested box touches the outer one's edges (it returns area 0, e.g. a
+    1 x 1 square at the end of a 2 x 1 box); a nested rectangle's intersection is itself."""
+    if _inside(a, b):
+        return a[3] * a[4]
+    if _inside(b, a):
+        return b[3] * b[4]
+    return _poly(a).intersection(_poly(b)).area
 
 
 def _ref(a, b):
-    """Shapely reference: (bev_iou, iou_3d, bev_giou, giou_3d) of one pair."""
-    pa, pb = _poly(a), _poly(b)
-    inter = pa.intersection(pb).area
-    union = pa.area + pb.area - inter
-    hull = shapely.MultiPoint(np.vstack([bev_corners(np.asarray(a)[None])[0],
-                                         bev_corners(np.asarray(b)[None])[0]])).convex_hull.area
+    """Reference: (bev_iou, iou_3d, bev_giou, giou_3d) of one pair."""
+    inter = _bev_intersection_ref(a, b)
+    union = a[3] * a[4] + b[3] * b[4] - inter
+    hull = shapely.MultiPoint(np.vstack([_corners(a), _corners(b)])).convex_hull.area
     top = min(a[2] + a[5] / 2, b[2] + b[5] / 2)
     bottom = max(a[2] - a[5] / 2, b[2] - b[5] / 2)
     inter3 = inter * max(top - bottom, 0.0)
@@ -95,6 +124,15 @@ CASES = [
      (8 * (np.sqrt(2) - 1)) / (8 - 8 * (np.sqrt(2) - 1)), None, None),
     ("zero width box", [0, 0, 0, 2, 0, 1, 0], [0, 0, 0, 2, 2, 1, 0], 0.0, 0.0, None, None),
     ("two zero-size boxes", [0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], 0.0, 0.0, 0.0, 0.0),
+    # shapely 2.2 gives area 0 for these two (a nested box touching the outer box's edges)
+    ("nested at the end, shared edges", [0, 0, 0, 1, 1, 1, np.pi / 2],
+     [0, 0.5, 0, 2, 1, 1, np.pi / 2], 0.5, 0.5, 0.5, 0.5),
+    ("nested thin box, shared ends", [0, 0, 0, 0.5, 0.2, 1, 4.0], [0, 0, 0, 0.5, 1, 1, 4.0],
+     0.2, 0.2, 0.2, 0.2),
+    # the 4 x 2 box yawed +30 degrees about its centre covers the point (1.5, 0.8); yawed -30 it
+    # does not: the second box (a 0.2 x 0.2 square there) is inside only with the right sign
+    ("yaw sign", [0, 0, 0, 4, 2, 1, np.pi / 6], [1.5, 0.8, 0, 0.2, 0.2, 1, 0.0],
+     0.04 / 8, 0.04 / 8, None, None),
 ]
 
 
@@ -110,6 +148,12 @@ def test_cases(a, b, bev, iou3, gbev, g3):
         assert giou_3d(a, b)[0, 0] == pytest.approx(g3, abs=1e-12)
     for fn in (bev_iou, iou_3d, bev_giou, giou_3d):
         assert np.isfinite(fn(a, b)).all()
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, np.pi / 2, -2.0, np.pi], ids=str)
+def test_bev_corners_rotate_counter_clockwise(yaw):
+    box = np.array([[1.0, -2.0, 0.5, 4.0, 2.0, 1.5, yaw]])
+    np.testing.assert_allclose(bev_corners(box)[0], _corners(box[0]), atol=1e-12)
 
 
 @pytest.mark.parametrize(("n", "m"), [(0, 0), (0, 3), (3, 0)], ids=["both empty", "a empty",

@@ -13,6 +13,7 @@ from sttrack.errors import InputError
 from sttrack.tracking.base import track_segment
 from sttrack.tracking.kalman import (
     AssociationMetric,
+    ClassParams,
     KalmanConfig,
     KalmanTracker,
     MotionModel,
@@ -314,3 +315,146 @@ def test_compiled_filters_match_the_reference_algebra():
     _axis_update(state, cov, idx, meas, var)
     np.testing.assert_allclose(state[idx], ref_s, atol=1e-10)
     np.testing.assert_allclose(cov[idx], ref_c, atol=1e-10)
+
+
+# -- independent reference filter ------------------------------------------------------------
+# A few lines of plain numpy written from the module docstring (not from the project's algebra):
+# the tracker's compiled predict / update (`_ctra_predict_inplace`, `_axis_predict`,
+# `_update_tracks`) must give the same posterior, frame after frame.
+
+def _wrap_ref(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _ctra_f(s, dt):
+    """CTRA midpoint integration of [x, y, θ, v, ω, a]."""
+    x, y, th, v, om, a = s
+    d = v * dt + a * dt * dt / 2
+    return np.array([x + d * np.cos(th + om * dt / 2), y + d * np.sin(th + om * dt / 2),
+                     th + om * dt, v + a * dt, om, a])
+
+
+def _fd_jacobian(f, s, eps=1e-6):
+    return np.stack([(f(s + eps * e) - f(s - eps * e)) / (2 * eps) for e in np.eye(len(s))], 1)
+
+
+def _ctra_q(dt, q, q_yaw):
+    """White jerk q on (v, a), white yaw acceleration q_yaw on (θ, ω), jerk through the heading
+    on the position (q dt⁵/20 per axis)."""
+    chain = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+    out = np.zeros((6, 6))
+    out[np.ix_([3, 5], [3, 5])] = q * chain
+    out[np.ix_([2, 4], [2, 4])] = q_yaw * chain
+    out[0, 0] = out[1, 1] = q * dt**5 / 20
+    return out
+
+
+def _linear_fq(dt, q, model):
+    """F and Q of CA (white jerk) / CV (white acceleration, acceleration pinned to 0)."""
+    f = np.eye(6)
+    f[0, 2] = f[1, 3] = dt
+    out = np.zeros((6, 6))
+    if model is MotionModel.CA:
+        f[0, 4] = f[1, 5] = dt * dt / 2
+        f[2, 4] = f[3, 5] = dt
+        blk = q * np.array([[dt**5 / 20, dt**4 / 8, dt**3 / 6], [dt**4 / 8, dt**3 / 3, dt**2 / 2],
+                            [dt**3 / 6, dt**2 / 2, dt]])
+        for ax in (0, 1):
+            out[np.ix_([ax, ax + 2, ax + 4], [ax, ax + 2, ax + 4])] = blk
+    else:
+        f[4, 4] = f[5, 5] = 0.0
+        blk = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        for ax in (0, 1):
+            out[np.ix_([ax, ax + 2], [ax, ax + 2])] = blk
+    return f, out
+
+
+def _kf_update(s, p, z, h, r, angle=None):
+    """Textbook update; ``angle`` is the measurement row whose innovation is wrapped."""
+    y = z - h @ s
+    if angle is not None:
+        y[angle] = _wrap_ref(y[angle])
+    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
+    return s + k @ y, (np.eye(len(s)) - k @ h) @ p
+
+
+def _within_90(yaw, course):
+    d = _wrap_ref(yaw - course)
+    return course + (d - np.pi if d > np.pi / 2 else d + np.pi if d < -np.pi / 2 else d)
+
+
+def _turning_detections(frames, dt):
+    """One vehicle on an arc (speeding up, turning left), one 180°-flipped heading at frame 4."""
+    t = np.arange(frames) * dt
+    th = 0.3 + 0.25 * t
+    v = 6.0 + 1.5 * t
+    x = 12.0 + np.cumsum(v * np.cos(th)) * dt
+    y = -3.0 + np.cumsum(v * np.sin(th)) * dt
+    rng = np.random.default_rng(4)
+    boxes = np.column_stack([x + rng.normal(0, 0.1, frames), y + rng.normal(0, 0.1, frames),
+                             np.full(frames, 0.8), np.full(frames, 4.5), np.full(frames, 1.9),
+                             np.full(frames, 1.6), th + rng.normal(0, 0.02, frames)])
+    boxes[4, 6] = _wrap_ref(boxes[4, 6] + np.pi)
+    return boxes
+
+
+@pytest.mark.parametrize("model", [MotionModel.CTRA, MotionModel.CA, MotionModel.CV],
+                         ids=["ctra (shipped)", "ca", "cv"])
+def test_tracker_filter_equals_an_independent_reference(model):
+    dt = 0.1
+    params = ClassParams(q=0.7, q_yaw=0.2, r_pos=0.4, r_yaw=0.25, p0_vel=3.0, p0_acc=1.5,
+                         p0_omega=0.6, giou_min=-0.9, max_dist=10.0)
+    tracker = KalmanTracker(_cfg(motion_model=model, vehicle=params,
+                                 lifecycle=LifecycleConfig(min_hits=1, max_age=3)))
+    boxes = _turning_detections(12, dt)
+    r2 = params.r_pos**2
+    if model is MotionModel.CTRA:
+        s = np.array([*boxes[0, :2], boxes[0, 6], 0.0, 0.0, 0.0])
+        p = np.diag([r2, r2, params.r_yaw**2, params.p0_vel**2, params.p0_omega**2,
+                     params.p0_acc**2])
+        h = np.eye(6)[:3]
+        r = np.diag([r2, r2, params.r_yaw**2])
+    else:
+        s = np.array([*boxes[0, :2], 0.0, 0.0, 0.0, 0.0])
+        p0_acc2 = params.p0_acc**2 if model is MotionModel.CA else 0.0
+        p = np.diag([r2, r2, params.p0_vel**2, params.p0_vel**2, p0_acc2, p0_acc2])
+        h = np.eye(6)[:2]
+        r = np.diag([r2, r2])
+    for k, box in enumerate(boxes):
+        out = tracker.step(_frame([box], [1], 1_000_000 + k * 100_000))
+        if k:
+            if model is MotionModel.CTRA:
+                jac = _fd_jacobian(lambda v: _ctra_f(v, dt), s)
+                s = _ctra_f(s, dt)
+                p = jac @ p @ jac.T + _ctra_q(dt, params.q, params.q_yaw)
+                z = np.array([box[0], box[1], _within_90(box[6], s[2])])
+                s, p = _kf_update(s, p, z, h, r, angle=2)
+                s[2] = _wrap_ref(s[2])
+            else:
+                f, q = _linear_fq(dt, params.q, model)
+                s, p = f @ s, f @ p @ f.T + q
+                s, p = _kf_update(s, p, box[:2], h, r)
+        assert len(out) == 1 and len(tracker.state) == 1, k
+        np.testing.assert_allclose(tracker.state[0], s, rtol=1e-7, atol=1e-8, err_msg=f"frame {k}")
+        np.testing.assert_allclose(tracker.cov[0], p, rtol=1e-6, atol=1e-9, err_msg=f"frame {k}")
+    assert np.linalg.norm(tracker.state[0, :2] - boxes[-1, :2]) < 0.5  # it does track the car
+
+
+def test_ctra_jacobian_equals_finite_differences():
+    from sttrack.tracking.kalman import _ctra_predict_inplace
+
+    rng = np.random.default_rng(8)
+    dt = 0.1
+    for _ in range(20):
+        s = np.r_[rng.normal(0, 10, 2), rng.uniform(-3, 3), rng.normal(5, 5), rng.normal(0, 0.5),
+                  rng.normal(0, 2)]
+        for col in range(6):  # a unit covariance column by column reads J P Jᵀ's columns
+            p = np.zeros((1, 6, 6))
+            p[0, col, col] = 1.0
+            state = s[None].copy()
+            _ctra_predict_inplace(state, p, dt, np.zeros(1), np.zeros(1))
+            jac = _fd_jacobian(lambda v: _ctra_f(v, dt), s)
+            np.testing.assert_allclose(p[0], np.outer(jac[:, col], jac[:, col]), atol=1e-7)
+        np.testing.assert_allclose(state[0, [0, 1, 3, 4, 5]], _ctra_f(s, dt)[[0, 1, 3, 4, 5]],
+                                   atol=1e-12)
+        np.testing.assert_allclose(np.cos(state[0, 2]), np.cos(_ctra_f(s, dt)[2]), atol=1e-12)

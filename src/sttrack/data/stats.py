@@ -6,6 +6,16 @@ moving boxes with |a| > 0.5 m/s², the LEVEL_2 share, and self-consistency of th
 finite differences of world-frame centres through the poses against the speed labels, and of
 the speeds against the acceleration labels).
 
+The shape of the world (issue 11), on the same boxes: the share of boxes (all, and moving above
+1 m/s) whose heading is >= 10° from the nearest of the ego's axes (0°, 90°, 180°, 270°, vehicle
+frame); the share of moving (> 1 m/s) boxes turning at >= 0.15 rad/s (world-frame heading
+difference over +-2 frames of the same object, where both exist) and with a lateral acceleration
+``|v x a| / |v| >= 1 m/s²``; the share of moving (> 0.2 m/s) boxes with ``|a| > 0.3 m/s²``; the
+share of segments whose ego yaw changes by >= 30° (max - min of the unwrapped yaw). Labels against
+the truth where the simulator's ``sim_true_*`` columns exist: mean ``|v - v_true|`` and
+``|a - a_true|`` (all, static and moving by the true speed); and the median of ``|(p(t + 0.5 s) -
+p(t - 0.5 s)) / 1 s - v(t)|`` over the world-frame labelled centres (every label row).
+
 Detector (needs detections): per class, detections are matched to ground truth per frame by the
 Hungarian algorithm on 3D IoU with the evaluator's thresholds (vehicle 0.7, pedestrian and
 cyclist 0.5, DESIGN §5); recall by range bin and by level, false positives per frame above score
@@ -46,6 +56,16 @@ SCORE_BINS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.
 STATIC_SPEED_MPS = 0.2
 ACCEL_MOVING_MPS2 = 0.5
 LEVEL2_MAX_POINTS = 5
+MOVING_FAST_MPS = 1.0
+"""Moving-vehicle boxes of issue 11's shape statistics: labelled speed above this."""
+OFF_AXIS_DEG = 10.0
+TURN_RATE_RADPS = 0.15
+TURN_HALF_FRAMES = 2
+LATERAL_ACCEL_MPS2 = 1.0
+ACCEL_MOVING_PED_MPS2 = 0.3
+EGO_YAW_CHANGE_DEG = 30.0
+FD_BASE_S = 1.0
+"""Base of the long central difference of labelled centres (1 s: +-0.5 s)."""
 
 
 def _bin_key(lo: float, hi: float) -> str:
@@ -87,8 +107,23 @@ def _levels(labels: BoxTable) -> np.ndarray:
     return np.where(labels.difficulty > 0, labels.difficulty, derived).astype(np.int8)
 
 
-def _world_motion_consistency(seg: Segment, acc: dict[ObjectType, _Acc]) -> None:
-    """Central differences of world positions / velocities vs. the labels."""
+def _neighbour(keys_sorted: np.ndarray, order: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """Row index of each wanted (object, frame) key, or -1 where there is none."""
+    pos = np.clip(np.searchsorted(keys_sorted, want), 0, max(len(keys_sorted) - 1, 0))
+    hit = keys_sorted[pos] == want if len(keys_sorted) else np.zeros(len(want), bool)
+    return np.where(hit, order[pos], -1)
+
+
+def _world_motion(seg: Segment, acc: dict[ObjectType, _Acc], keep: np.ndarray) -> None:
+    """World-frame motion of the labels: self-consistency and the shape of the motion.
+
+    Args:
+        seg: a labelled segment.
+        acc: per-class accumulators.
+        keep: (N,) bool over label rows: the boxes counted by the shape and label-error
+            statistics (those with lidar points); their neighbours in time may be any label
+            row of the same object. The finite-difference checks use every row.
+    """
     lab = seg.labels
     assert lab is not None and lab.object_ids is not None
     frame = np.searchsorted(seg.timestamps_micros, lab.timestamps_micros)
@@ -98,26 +133,88 @@ def _world_motion_consistency(seg: Segment, acc: dict[ObjectType, _Acc]) -> None
     xy = np.einsum("nij,nj->ni", poses[:, :2, :2], lab.boxes[:, :2]) + poses[:, :2, 3]
     v = np.stack([c * lab.speed[:, 0] - s * lab.speed[:, 1], s * lab.speed[:, 0] + c * lab.speed[:, 1]], 1)
     a = np.stack([c * lab.accel[:, 0] - s * lab.accel[:, 1], s * lab.accel[:, 0] + c * lab.accel[:, 1]], 1)
+    heading = yaw + lab.boxes[:, 6]
     t_s = seg.timestamps_micros[frame] * 1e-6
-    ids = lab.object_ids.astype(str)
-    order = np.lexsort((frame, ids))
-    ids_o, f_o = ids[order], frame[order]
-    prev_ok = (ids_o[1:-1] == ids_o[:-2]) & (f_o[1:-1] == f_o[:-2] + 1)
-    next_ok = (ids_o[1:-1] == ids_o[2:]) & (f_o[2:] == f_o[1:-1] + 1)
-    ok = prev_ok & next_ok
-    mid = order[1:-1][ok]
-    before = order[:-2][ok]
-    after = order[2:][ok]
+    _, code = np.unique(lab.object_ids.astype(str), return_inverse=True)
+    stride = len(seg.timestamps_micros) + 1
+    keys = code.astype(np.int64) * stride + frame
+    order = np.argsort(keys, kind="stable")
+    keys_sorted = keys[order]
+
+    def both(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        before = _neighbour(keys_sorted, order, keys - k)
+        after = _neighbour(keys_sorted, order, keys + k)
+        # keys of another object's frames must not be taken for this one's
+        ok = (before >= 0) & (after >= 0) & (frame >= k) & (frame + k < stride - 1)
+        mid = np.flatnonzero(ok)
+        return mid, before[mid], after[mid]
+
+    # central differences over +-1 frame: positions vs speeds, speeds vs accelerations
+    mid, before, after = both(1)
     dt = (t_s[after] - t_s[before])[:, None]
     v_fd = (xy[after] - xy[before]) / dt
     a_fd = (v[after] - v[before]) / dt
+    e_v = np.linalg.norm(v_fd - v[mid], axis=1)
+    e_a = np.linalg.norm(a_fd - a[mid], axis=1)
+    # the 1 s central difference of the labelled centres vs the labelled speed
+    dt_frame = float(np.median(np.diff(seg.timestamps_micros))) * 1e-6 if len(seg) > 1 else 0.1
+    mid1, before1, after1 = both(max(1, int(round(0.5 * FD_BASE_S / dt_frame))))
+    v_fd1 = (xy[after1] - xy[before1]) / (t_s[after1] - t_s[before1])[:, None]
+    e_v1 = np.linalg.norm(v_fd1 - v[mid1], axis=1)
+    # turn rate: world-frame heading difference over +-TURN_HALF_FRAMES frames
+    mid2, before2, after2 = both(TURN_HALF_FRAMES)
+    rate = np.full(len(lab), np.nan)
+    rate[mid2] = np.abs(wrap_angle(heading[after2] - heading[before2])) / (t_s[after2] - t_s[before2])
+
+    speed = np.linalg.norm(lab.speed, axis=1)
+    # lateral acceleration: the component of a perpendicular to v, |v x a| / |v|
+    cross = lab.speed[:, 0] * lab.accel[:, 1] - lab.speed[:, 1] * lab.accel[:, 0]
+    lateral = np.abs(cross) / np.maximum(speed, 1e-9)
+    off = np.abs(lab.boxes[:, 6]) % (np.pi / 2)
+    off_axis = np.minimum(off, np.pi / 2 - off) >= np.deg2rad(OFF_AXIS_DEG)
+    moving1 = keep & (speed > MOVING_FAST_MPS)
+    moving02 = keep & (speed > STATIC_SPEED_MPS)
+    true_cols = ("sim_true_speed_x", "sim_true_speed_y", "sim_true_accel_x", "sim_true_accel_y")
+    truth = all(k in lab.extra for k in true_cols)
+    if truth:
+        tv = np.stack([np.asarray(lab.extra[k], np.float64) for k in true_cols[:2]], 1)
+        ta = np.stack([np.asarray(lab.extra[k], np.float64) for k in true_cols[2:]], 1)
+        err_v = np.linalg.norm(lab.speed - tv, axis=1)
+        err_a = np.linalg.norm(lab.accel - ta, axis=1)
+        true_static = np.linalg.norm(tv, axis=1) < STATIC_SPEED_MPS
     for cls in CLASSES:
-        m = lab.types[mid] == cls.value
-        acc[cls].extend("fd_speed_err", np.linalg.norm(v_fd[m] - v[mid][m], axis=1))
-        acc[cls].extend("fd_accel_err", np.linalg.norm(a_fd[m] - a[mid][m], axis=1))
+        m = lab.types == cls.value
+        # the finite-difference checks use every label row (as before issue 11)
+        acc[cls].extend("fd_speed_err", e_v[m[mid]])
+        acc[cls].extend("fd_accel_err", e_a[m[mid]])
+        acc[cls].extend("fd1s_speed_err", e_v1[m[mid1]])
+        ac = acc[cls]
+        ac.add("gt_off_axis", (keep & m & off_axis).sum())
+        ac.add("gt_moving1", (moving1 & m).sum())
+        ac.add("gt_moving1_off_axis", (moving1 & m & off_axis).sum())
+        has_rate = moving1 & m & np.isfinite(rate)
+        ac.add("gt_moving1_rate", has_rate.sum())
+        ac.add("gt_moving1_turning", (has_rate & (rate >= TURN_RATE_RADPS)).sum())
+        ac.add("gt_moving1_lateral", (moving1 & m & (lateral >= LATERAL_ACCEL_MPS2)).sum())
+        ac.add("gt_moving02", (moving02 & m).sum())
+        ac.add("gt_moving02_accel", (moving02 & m & (np.linalg.norm(lab.accel, axis=1)
+                                                      > ACCEL_MOVING_PED_MPS2)).sum())
+        if truth:
+            for part, sel in (("all", keep & m), ("static", keep & m & true_static),
+                              ("moving", keep & m & ~true_static)):
+                ac.add(f"label_n_{part}", sel.sum())
+                ac.add(f"label_v_{part}", err_v[sel].sum())
+                ac.add(f"label_a_{part}", err_a[sel].sum())
 
 
-def _segment_stats(seg: Segment, acc: dict[ObjectType, _Acc], totals: dict[str, float]) -> None:
+def _ego_yaw_change_deg(seg: Segment) -> float:
+    """Largest change of the ego's yaw within the segment (max - min of the unwrapped yaw)."""
+    yaw = np.unwrap(pose_yaw(seg.world_from_vehicle))
+    return float(np.rad2deg(yaw.max() - yaw.min())) if len(yaw) else 0.0
+
+
+def _segment_stats(seg: Segment, acc: dict[ObjectType, _Acc], totals: dict[str, float],
+                   overall: _Acc) -> None:
     lab = seg.labels
     if lab is None:
         raise InputError("stats need labels; the dataset folder has none", path=seg.name)
@@ -128,7 +225,10 @@ def _segment_stats(seg: Segment, acc: dict[ObjectType, _Acc], totals: dict[str, 
     totals["detections"] += len(det)
     assert lab.num_lidar_points is not None and det.scores is not None
     keep = lab.num_lidar_points > 0
-    _world_motion_consistency(seg, acc)
+    _world_motion(seg, acc, keep)
+    yaw_change = _ego_yaw_change_deg(seg)
+    overall.extend("ego_yaw_change_deg", np.array([yaw_change]))
+    overall.add("segments_ego_turn", yaw_change >= EGO_YAW_CHANGE_DEG)
     gt = lab.take(keep)
     levels = _levels(gt)
     g_range = np.hypot(gt.boxes[:, 0], gt.boxes[:, 1])
@@ -330,8 +430,9 @@ def stats_of_segments(segments: Iterable[Segment], name: str = "") -> dict[str, 
     """
     acc = {cls: _Acc() for cls in CLASSES}
     totals: dict[str, float] = defaultdict(float)
+    overall = _Acc()
     for seg in segments:
-        _segment_stats(seg, acc, totals)
+        _segment_stats(seg, acc, totals, overall)
     frames = max(totals["frames"], 1.0)
     out: dict[str, Any] = {
         "dataset": name,
@@ -344,8 +445,12 @@ def stats_of_segments(segments: Iterable[Segment], name: str = "") -> dict[str, 
     det_all = sum(acc[c].count["det_n_0.5"] for c in CLASSES)
     hit2 = sum(acc[c].count["recall_hit_L2"] for c in CLASSES)
     n2 = sum(acc[c].count["recall_n_L2"] for c in CLASSES)
+    yaw_change = overall.values("ego_yaw_change_deg")
     out["overall"] = {"recall_level2": _ratio(hit2, n2),
-                      "false_fraction_score_0.5": _ratio(fp_all, det_all)}
+                      "false_fraction_score_0.5": _ratio(fp_all, det_all),
+                      "ego_yaw_change_30deg_fraction": _ratio(overall.count["segments_ego_turn"],
+                                                              totals["segments"]),
+                      "ego_yaw_change_deg": _quantiles(yaw_change, (0.5, 0.9))}
     for cls in CLASSES:
         a = acc[cls]
         c = a.count
@@ -380,6 +485,22 @@ def stats_of_segments(segments: Iterable[Segment], name: str = "") -> dict[str, 
                 if len(a.values("fd_speed_err")) else float("nan"),
                 "fd_accel_error_median_mps2": float(np.median(a.values("fd_accel_err")))
                 if len(a.values("fd_accel_err")) else float("nan"),
+                # issue 11: the shape of the motion, and the labels against the truth
+                "heading_off_axis_10deg_fraction": _ratio(c["gt_off_axis"], c["gt_boxes"]),
+                "moving_above_1_heading_off_axis_10deg_fraction": _ratio(c["gt_moving1_off_axis"],
+                                                                         c["gt_moving1"]),
+                "moving_above_1_turning_0.15_fraction": _ratio(c["gt_moving1_turning"],
+                                                               c["gt_moving1_rate"]),
+                "moving_above_1_lateral_accel_1_fraction": _ratio(c["gt_moving1_lateral"],
+                                                                  c["gt_moving1"]),
+                "moving_above_0.2_accel_above_0.3_fraction": _ratio(c["gt_moving02_accel"],
+                                                                    c["gt_moving02"]),
+                "label_speed_error_mps": {part: _ratio(c[f"label_v_{part}"], c[f"label_n_{part}"])
+                                          for part in ("all", "static", "moving")},
+                "label_accel_error_mps2": {part: _ratio(c[f"label_a_{part}"], c[f"label_n_{part}"])
+                                           for part in ("all", "static", "moving")},
+                "fd_1s_speed_error_median_mps": float(np.median(a.values("fd1s_speed_err")))
+                if len(a.values("fd1s_speed_err")) else float("nan"),
             },
             "detector": {
                 "detections_per_frame": c["det_boxes"] / frames,
@@ -418,7 +539,10 @@ def format_stats(stats: dict[str, Any]) -> str:
              f"{stats['detections_per_frame']:.1f} detections/frame",
              f"overall LEVEL_2 recall {_fmt(stats['overall']['recall_level2'])}, "
              f"false share of score>=0.5 detections "
-             f"{_fmt(stats['overall']['false_fraction_score_0.5'])}", ""]
+             f"{_fmt(stats['overall']['false_fraction_score_0.5'])}",
+             f"ego yaw change >= 30 deg in a share {_fmt(stats['overall']['ego_yaw_change_30deg_fraction'])}"
+             f" of segments (change p50 {_fmt(stats['overall']['ego_yaw_change_deg']['p50'])}, "
+             f"p90 {_fmt(stats['overall']['ego_yaw_change_deg']['p90'])} deg)", ""]
     classes = stats["classes"]
     names = list(classes)
 
@@ -450,6 +574,20 @@ def format_stats(stats: dict[str, Any]) -> str:
         ("moving |a|>0.5 fraction", col("gt", "moving_accel_above_0.5_fraction")),
         ("fd speed err median", col("gt", "fd_speed_error_median_mps")),
         ("fd accel err median", col("gt", "fd_accel_error_median_mps2")),
+        ("heading >=10 deg off ego axes", col("gt", "heading_off_axis_10deg_fraction")),
+        ("  of moving (>1 m/s)", col("gt", "moving_above_1_heading_off_axis_10deg_fraction")),
+        ("moving (>1) turning >=0.15 rad/s", col("gt", "moving_above_1_turning_0.15_fraction")),
+        ("moving (>1) lateral |a| >=1", col("gt", "moving_above_1_lateral_accel_1_fraction")),
+        ("moving (>0.2) |a|>0.3 fraction", col("gt", "moving_above_0.2_accel_above_0.3_fraction")),
+        ("label speed err vs truth", col("gt", "label_speed_error_mps", "all")),
+        ("  static / moving", [f"{_fmt(s)}/{_fmt(m)}" for s, m in zip(
+            col("gt", "label_speed_error_mps", "static"), col("gt", "label_speed_error_mps", "moving"),
+            strict=True)]),
+        ("label accel err vs truth", col("gt", "label_accel_error_mps2", "all")),
+        ("  static / moving", [f"{_fmt(s)}/{_fmt(m)}" for s, m in zip(
+            col("gt", "label_accel_error_mps2", "static"), col("gt", "label_accel_error_mps2", "moving"),
+            strict=True)]),
+        ("1 s fd speed err median", col("gt", "fd_1s_speed_error_median_mps")),
     ])
     rows = [("detections / frame", col("detector", "detections_per_frame")),
             ("recall LEVEL_1", col("detector", "recall_level1")),

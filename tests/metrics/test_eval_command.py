@@ -90,6 +90,33 @@ def test_missing_tracks_file_warns_once_and_counts_misses(folders, capsys, tmp_p
     assert car["miss"] == pytest.approx(4 / 7)
 
 
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_repeated_track_ids_warn_with_their_count(folders, capsys, tmp_path, workers):
+    data, tracks = folders
+    seg = data.read_segment("seg0")
+    trk = _tracks_from_labels(seg.labels)
+    # Per-class numbering: vehicle "0" and pedestrian "0" in every frame are two objects.
+    per_class = dataclasses.replace(trk, object_ids=np.array(["0"] * len(trk), dtype=object))
+    write_table(tracks / "seg0.parquet", TableKind.TRACKS, "seg0", per_class)
+    path = tmp_path / "m.json"
+    code, _, err = _eval(capsys, data, tracks, "--json", str(path), "--workers", workers)
+    assert code is None and err == ""
+    assert json.loads(path.read_text())["classes"]["pedestrian"]["mota"] == 1.0
+    # A repeated id within a class and frame: two extra rows in frames 0 and 2 of seg0, one in
+    # frame 0 of seg1. They are used nowhere here (the first rows match at every cutoff).
+    again = per_class.take(np.array([0, 0, 1, 2, 3, 4, 4, 5]))
+    write_table(tracks / "seg0.parquet", TableKind.TRACKS, "seg0", again)
+    seg1 = _tracks_from_labels(data.read_segment("seg1").labels)
+    write_table(tracks / "seg1.parquet", TableKind.TRACKS, "seg1", seg1.take(np.r_[0, 0:len(seg1)]))
+    code, _, err = _eval(capsys, data, tracks, "--json", str(path), "--workers", workers)
+    assert code is None
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sttrack: warning: 3 track row(s) in 2 "
+                                                   "segment(s)")
+    assert "seg0: 2, seg1: 1" in lines[0]
+    assert json.loads(path.read_text())["classes"]["vehicle"]["mota"] == 1.0
+
+
 def _write_raw(path, table: pa.Table):
     pq.write_table(table, path)
 

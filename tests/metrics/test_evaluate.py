@@ -66,7 +66,8 @@ CASES = [
      {"vehicle": {"miss": 1.0}, "warns": "s: 1"}),
     ("duplicate pred id: resolved after the score cutoff",  # 0.31..0.80: the second row wins
      [gt(T0, "a", V, CAR)], [tr(T0, "t", V, box(40.0), 0.3), tr(T0, "t", V, CAR, 0.8)],
-     {"vehicle": {"mota": 1.0, "fp": 0.0, "score_cutoff": 0.31}, "warns": "1 track row"}),
+     {"vehicle": {"mota": 1.0, "fp": 0.0, "score_cutoff": 0.31, "idf1": 1.0, "hota": 1.0},
+      "warns": "1 track row"}),
     ("the same pred id on two classes is two objects",
      [gt(T0, "a", V, CAR), gt(T0, "b", P, PED)], [tr(T0, "3", V, CAR), tr(T0, "3", P, PED)],
      {"vehicle": {"mota": 1.0}, "pedestrian": {"mota": 1.0, "fp": 0.0, "miss": 0.0}}),

@@ -79,3 +79,59 @@ def test_renaming_and_reordering_ids_changes_nothing(data, rnd):
     b = clear_counts(ClassSequence.from_similarity(shuffled, 0.5, shuffled_scores),
                      float32_cutoffs(CUTOFFS), 0)
     assert np.array_equal(a, b)
+
+
+@st.composite
+def sequences_with_repeated_ids(draw):
+    """Random frames in which a pred id may occur several times in a frame (a malformed
+    tracker), with scores on a coarse grid so that many of them equal a cutoff."""
+    n_frames = draw(st.integers(1, 7))
+    frames, scores = [], []
+    for _ in range(n_frames):
+        gids = draw(st.lists(st.integers(0, 3), max_size=4, unique=True))
+        pids = draw(st.lists(st.integers(0, 3), max_size=6))
+        sim = np.array(draw(st.lists(
+            st.sampled_from([0.0, 0.0, 0.3, 0.5, 0.6, 0.75, 0.9, 1.0]),
+            min_size=len(gids) * len(pids), max_size=len(gids) * len(pids))), float)
+        frames.append((gids, pids, sim.reshape(len(gids), len(pids))))
+        scores.append(np.array(draw(st.lists(st.sampled_from([0.1, 0.3, 0.31, 0.5, 0.7, 0.95]),
+                                             min_size=len(pids), max_size=len(pids)))))
+    return frames, scores
+
+
+def _used_rows(pids, sc, cut):
+    """Reference rule, written out: the preds passing ``cut``, then the first row of each id."""
+    seen, keep = set(), []
+    for j, (p, s) in enumerate(zip(pids, sc, strict=True)):
+        if np.float32(s) >= np.float32(cut) and p not in seen:
+            seen.add(p)
+            keep.append(j)
+    return keep
+
+
+@settings(max_examples=150, deadline=None)
+@given(sequences_with_repeated_ids())
+def test_repeated_pred_ids_are_resolved_after_each_cutoff(data):
+    """The one-pass sweep (and IDF1/HOTA at one cutoff) on a sequence with repeated pred ids
+    equals an evaluation of, per cutoff, the preds passing it with each id's first row only."""
+    from sttrack.metrics.identity import identity_counts
+
+    frames, scores = data
+    seq = ClassSequence.from_similarity(frames, 0.5, scores)
+    swept = clear_counts(seq, float32_cutoffs(CUTOFFS), 0)[0]
+    alphas = np.array([0.5, 0.75])
+    for k, cut in enumerate(CUTOFFS):
+        kept = []
+        for (g, ps, sim), sc in zip(frames, scores, strict=True):
+            rows = _used_rows(ps, sc, cut)
+            kept.append((g, [ps[j] for j in rows], sim[:, rows]))
+        alone_seq = ClassSequence.from_similarity(kept, 0.5)
+        for metric in (0, 1):
+            alone = counts_of(alone_seq, state=metric == 1)
+            got = {"num_gt": swept[metric, k, F_NUM_GT], "matches": swept[metric, k, F_MATCHES],
+                   "fp": swept[metric, k, F_FP], "miss": swept[metric, k, F_MISS],
+                   "mismatch": swept[metric, k, F_MISMATCH]}
+            assert got == alone, (cut, metric)
+        ident, hota = identity_counts(seq, cut, alphas)
+        ident_alone, hota_alone = identity_counts(alone_seq, 0.0, alphas)
+        assert np.array_equal(ident, ident_alone) and np.array_equal(hota, hota_alone), cut

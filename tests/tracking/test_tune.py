@@ -35,6 +35,29 @@ def labelled_segment(name: str, frames: int = 20, seed: int = 0) -> Segment:
     return Segment(name, seg.timestamps_micros, seg.world_from_vehicle, seg.detections, labels)
 
 
+def cluttered_segment(name: str, frames: int = 20, seed: int = 0) -> Segment:
+    """labelled_segment plus unlabelled ghosts, each detected on two consecutive frames: the
+    best min_hits is not the shipped one (ghosts confirmed at their second hit are FPs)."""
+    rng = np.random.default_rng(seed)
+    real = [trajectory(frames, *rng.uniform(10, 40, 2), *rng.uniform(-8, 8, 2)) for _ in range(3)]
+    ghosts = [trajectory(frames, *rng.uniform(-40, 0, 2), 0.0, 0.0) for _ in range(6)]
+    world = np.stack(real + ghosts, 1)
+    present = np.ones((frames, 9), bool)
+    present[:, 3:] = False
+    for g in range(6):
+        first = 2 + 3 * g
+        present[first:first + 2, 3 + g] = True
+    types = np.ones(9, np.int8)
+    seg = segment_from_world(world, types, noise_m=0.05, seed=seed, name=name, present=present)
+    clean = segment_from_world(world[:, :3], types[:3], name=name)
+    n = len(clean.detections)
+    labels = BoxTable.from_columns(
+        TableKind.LABELS, clean.detections.timestamps_micros, clean.detections.boxes,
+        clean.detections.types, speed=np.zeros((n, 2)), accel=np.zeros((n, 2)),
+        object_ids=np.tile(["a", "b", "c"], frames), num_lidar_points=np.full(n, 100))
+    return Segment(name, seg.timestamps_micros, seg.world_from_vehicle, seg.detections, labels)
+
+
 def test_tune_improves_a_bad_start():
     segs = [labelled_segment("s0"), labelled_segment("s1", seed=1)]
     bad = KalmanConfig(lifecycle=LifecycleConfig(min_hits=3, birth_score=0.95))
@@ -52,18 +75,33 @@ def test_tune_improves_a_bad_start():
 
 def test_tune_command_writes_loadable_config(tmp_path):
     folder = DatasetFolder(tmp_path / "train")
-    folder.write_segment(labelled_segment("s0"))
+    folder.write_segment(cluttered_segment("s0"))
     out = tmp_path / "kf.toml"
     log = tmp_path / "log.json"
     main(["tune", "--data", str(folder.root), "--out", str(out), "--keys", "lifecycle.min_hits",
           "--rounds", "1", "--log", str(log)])
     text = out.read_text()
     assert "[kf]" in text and '["state-head"]' in text and "Objective" in text
+    # The search, redone here: the shipped start, then each other min_hits, kept only when it
+    # beats the best so far by more than min_gain.
+    start = build_tracker("kf").config
+    seg = DatasetFolder(folder.root).read_segment("s0")
+    objective = {h: score_config(start.replace(lifecycle=start.lifecycle.replace(min_hits=h)),
+                                 [seg])[0] for h in (1, 2, 3)}
+    best = start.lifecycle.min_hits
+    for h in (1, 2, 3):
+        if h != start.lifecycle.min_hits and objective[h] > objective[best] + 1e-4:
+            best = h
+    assert best != start.lifecycle.min_hits  # the search has to move to pass
+    want = start.replace(lifecycle=start.lifecycle.replace(min_hits=best))
     for name in ("kf", "state-head"):
-        tracker = build_tracker(name, out)
-        assert tracker.config.lifecycle.min_hits in (1, 2, 3)
+        assert build_tracker(name, out).config == want  # min_hits moved, nothing else
     trials = json.loads(log.read_text())
-    assert trials[0]["key"] == "start" and len(trials) == 3
+    assert [t["key"] for t in trials] == ["start"] + ["lifecycle.min_hits"] * 2
+    assert [t["value"] for t in trials[1:]] == [h for h in (1, 2, 3) if h != start.lifecycle.min_hits]
+    assert [t["objective"] for t in trials] == pytest.approx(
+        [objective[start.lifecycle.min_hits]] + [objective[t["value"]] for t in trials[1:]],
+        abs=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -133,8 +171,20 @@ def test_tune_command_stt_writes_loadable_config(tmp_path):
           "--keys", "score_mode", "--frames", "8", "--rounds", "1"])
     text = out.read_text()
     assert "[stt]" in text and "[kf]" not in text and "first 8 frames" in text
+    from sttrack.tracking.stt import STTTracker
+    from sttrack.tracking.tuning import head_segment
+
     tracker = build_tracker("stt", out)
-    assert tracker.config.score_mode in ("detection", "association")
+    start = build_tracker("stt").config
+    model = tracker.model
+
+    def objective(mode):
+        return score_config(start.replace(score_mode=mode), [head_segment(segs[0], 8)],
+                            make_tracker=lambda c: STTTracker(model, c))[0]
+
+    other = "association" if start.score_mode == "detection" else "detection"
+    better = other if objective(other) > objective(start.score_mode) + 1e-4 else start.score_mode
+    assert tracker.config == start.replace(score_mode=better)  # the better mode, nothing else
     assert tracker.config.align_speed_mps == (2.0, 1.0, 1.5)
 
 

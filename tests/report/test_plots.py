@@ -1,5 +1,10 @@
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -109,6 +114,17 @@ def test_motp_by_speed_png(tmp_path):
 
 
 def test_id_colours_are_stable():
-    assert plots.id_color("track-7") == plots.id_color("track-7")
+    # "Stable" means across runs: each process salts str hashes differently (PYTHONHASHSEED),
+    # so a colour from hash(id) would agree within one process and differ between two.
+    ids = [f"track-{i}" for i in range(40)] + ["0", "a", "sim-s42-0000/17"]
+    code = ("import json, sys; from sttrack.report.plots import id_color; "
+            "print(json.dumps([id_color(i) for i in json.loads(sys.argv[1])]))")
+    runs = [json.loads(subprocess.run([sys.executable, "-c", code, json.dumps(ids)], check=True,
+                                      capture_output=True, text=True,
+                                      env={**os.environ, "PYTHONHASHSEED": seed}).stdout)
+            for seed in ("1", "2")]
+    here = [list(plots.id_color(i)) for i in ids]
+    assert runs[0] == runs[1] == here
+    assert len({tuple(c) for c in here}) > 10  # and they do differ between ids
     colors = {plots.id_color(str(i)) for i in range(200)}
     assert len(colors) == 18 and not any(c[0] == c[1] == c[2] for c in colors)  # no greys

@@ -3,7 +3,8 @@
 Simulates a seeded validation split (strong detector profile, seeds never used for training or
 tuning), runs the ``kf``, ``state-head`` and ``stt`` trackers (the latter with the checkpoint
 shipped in the package), evaluates them, prints the paper's Tables I and II side by side, and
-writes a report folder with the tables in Markdown and plots.
+writes a report folder with the tables in Markdown and plots, and the HTML replay of its first
+segment (``report/replay/<segment>.html``, linked from ``report.md``).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ def demo(out: Path, scenes: int, frames: int, seed: int, workers: int, trackers:
     from sttrack.report.markdown import write_report
     from sttrack.report.tables import table_i, table_ii
     from sttrack.tracking.base import TRACKERS
+    from sttrack.view.run import write_views
 
     names = [t.strip() for t in trackers.split(",") if t.strip()]
     unknown = [t for t in names if t not in TRACKERS]
@@ -74,8 +76,14 @@ def demo(out: Path, scenes: int, frames: int, seed: int, workers: int, trackers:
         )
         cfg = EvalConfig()
         bins = {c: (cfg.static_speed_mps[c], cfg.fast_speed_mps[c]) for c in cfg.static_speed_mps}
+        # The replay's events use the cutoffs the evaluation above chose (no second evaluation).
+        cutoffs = {r.name: {c: r.result["classes"].get(c, {}).get("score_cutoff", 0.0)
+                            for c in cfg.static_speed_mps} for r in runs}
+        replay = write_views(data_dir, {r.name: r.tracks_dir for r in runs}, tmp / "report" / "replay",
+                             segments=[segment.name], formats=["html"], cutoffs=cutoffs)
         write_report(tmp / "report", results, segment, tracks, extra_sections={"Setup": setup},
-                     title="sttrack demo: KF vs state head vs STT", speed_bins_mps=bins)
+                     title="sttrack demo: KF vs state head vs STT", speed_bins_mps=bins,
+                     replays=[(segment.name, f"replay/{p.name}") for p in replay])
     click.echo("")
     click.echo("Table I: association (LEVEL_2, %)")
     click.echo(table_i(results, fmt="text"))

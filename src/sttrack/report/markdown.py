@@ -69,6 +69,7 @@ def write_report(
     title: str = "Stateful tracking report",
     frame_index: int | None = None,
     speed_bins_mps: Mapping[str, tuple[float, float]] | None = None,
+    replays: Iterable[tuple[str, str]] = (),
 ) -> Path:
     """Writes ``report.md``, the tables as text and the figures into a folder.
 
@@ -87,6 +88,8 @@ def write_report(
         frame_index: the BEV frame (default: :func:`pick_frame`).
         speed_bins_mps: class key -> (static below, fast from) thresholds printed under the
             MOTP bins (e.g. from the evaluation config).
+        replays: (segment, path relative to ``out_dir``) of HTML replays already written there
+            (``sttrack view``), linked from a section after the BEV figures.
 
     Returns:
         The path of ``report.md``.
@@ -141,6 +144,18 @@ def write_report(
     ]
     for name, file in bev_files:
         lines += [f"### {name}", "", f"![{name} tracks in BEV]({file})", ""]
+    replays = list(replays)
+    for _, file in replays:
+        if not (out / file).is_file():
+            raise ValueError(f"replay {file} is not in {out}: report.md never links a missing file")
+    if replays:
+        lines += ["## Replay", "",
+                  "Self-contained HTML pages (open in a browser, no network needed): every frame "
+                  "of the segment in bird's-eye view with ground truth, detections and every "
+                  "tracker's tracks, hover for id, score, speed and acceleration, and the id "
+                  "switches, false positives and misses of MOTA's best cutoff on the time line.",
+                  ""]
+        lines += [f"* [segment `{name}`]({file})" for name, file in replays] + [""]
     if state_file is not None:
         lines += ["## Ground truth vs estimated speed and acceleration", "",
                   "A few well-tracked moving objects of the same segment; tracks are matched to "

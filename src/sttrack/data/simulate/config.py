@@ -165,8 +165,8 @@ class LabelModel(FrozenConfig):
     heading_sigma_rad: float = 0.01
     size_sigma_frac: float = 0.01
     error_corr_s: float = 1.0
-    speed_window_s: float = 0.5
-    accel_window_s: float = 1.0
+    speed_window_s: float = 0.3
+    accel_window_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("center_sigma_m", "heading_sigma_rad", "size_sigma_frac"):

@@ -15,7 +15,6 @@ from sttrack.view.run import write_views
 from tests.report.scenes import paper_results
 
 
-
 def test_write_report_links_replays_and_refuses_missing_ones(sim_run, tmp_path):
     seg = DatasetFolder(sim_run["data"]).read_segment("seg-b")
     tracks = {"kf": read_tracks_folder(sim_run["kf"])["seg-b"]}

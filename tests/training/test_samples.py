@@ -107,13 +107,40 @@ def test_one_consistent_reference_frame(yaw_rate):
     assert b["hist_dt"][1, 0] == pytest.approx(0.0) and b["hist_dt"][2, 0] == pytest.approx(-0.1)
 
 
-def test_sim_columns_are_never_read():
-    lying = lambda k: {"sim_object_id": np.array(["zzz"] * k, dtype=object),  # noqa: E731
-                       "sim_is_false_positive": np.ones(k, bool)}
-    a = build_samples(_hand_segment(), SampleConfig())
-    b = build_samples(_hand_segment(extra=lying), SampleConfig())
-    np.testing.assert_array_equal(a.hist, b.hist)
-    np.testing.assert_array_equal(a.ctx_label, b.ctx_label)
+def test_sim_columns_are_never_read(tmp_path):
+    # On a simulated segment: every sim_ column the simulator writes (in detections and labels,
+    # whatever their names are now) removed, or replaced by a lie, leaves the samples unchanged.
+    import dataclasses
+
+    from sttrack.data.simulate import simulate_dataset
+
+    simulate_dataset(tmp_path / "sim", scenes=1, frames=30, seed=5, progress=False)
+    folder = DatasetFolder(tmp_path / "sim")
+    seg = folder.read_segment(folder.segment_names()[0])
+    written = set(seg.detections.extra) | set(seg.labels.extra)
+    assert {"sim_false_positive", "sim_source", "sim_object_id", "sim_visibility"} <= written
+    assert seg.detections.extra["sim_false_positive"].any()  # the lies below change something
+
+    def lie(values):
+        if values.dtype == bool:
+            return ~values
+        if values.dtype.kind in "iuf":
+            return values[::-1] * 3 + 1
+        return np.roll(values, 1)
+
+    def with_extra(make):
+        return dataclasses.replace(
+            seg, detections=dataclasses.replace(seg.detections, extra=make(seg.detections.extra)),
+            labels=dataclasses.replace(seg.labels, extra=make(seg.labels.extra)))
+
+    cfg = SampleConfig()
+    real = build_samples(seg, cfg)
+    assert len(real.hist) > 10
+    for variant in (with_extra(lambda e: {}),
+                    with_extra(lambda e: {k: lie(v) for k, v in e.items()})):
+        got = build_samples(variant, cfg)
+        for name in ("hist", "ctx", "ctx_label", "target_t", "records"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(real, name), err_msg=name)
 
 
 @pytest.mark.parametrize("matcher", ["center", "iou"])

@@ -6,12 +6,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sttrack.data.simulate import SimConfig, scene_seed, simulate_segment
+from sttrack.data.simulate.config import LabelModel
 from sttrack.data.stats import stats_of_segments
 
 
 @pytest.fixture(scope="module")
 def strong(strong_segments):
     return stats_of_segments(strong_segments)
+
+
+@pytest.fixture(scope="module")
+def exact_segments():
+    """The scenes of ``strong_segments`` without annotation error: the labelled boxes are the
+    true track (``sim_true_*`` is the true motion either way)."""
+    cfg = SimConfig.for_profile("strong", frames=80).replace(
+        labels=LabelModel(center_sigma_m=0.0, heading_sigma_rad=0.0, size_sigma_frac=0.0))
+    return [simulate_segment(f"t{i}", scene_seed(7, i), cfg) for i in range(3)]
 
 
 @pytest.fixture(scope="module")
@@ -29,11 +40,61 @@ def test_scene_content(strong):
     assert veh["moving_accel_above_0.5_fraction"] >= 0.15
 
 
+def _true_track_errors(segments, type_value):
+    """Per-step errors of the true motion against the true track (world frame, consecutive
+    frames of one object): ``|(p1 - p0) / dt - (v0 + v1) / 2|`` (the trapezoid rule, exact for
+    piecewise-linear velocity) and how far ``(v1 - v0) / dt`` lies outside the ball around
+    ``(a0 + a1) / 2`` of radius ``|a1 - a0| / 2`` (it lies inside for piecewise-constant or
+    piecewise-linear acceleration, whichever end of a step the recorded one belongs to)."""
+    e_v, e_a = [], []
+    for seg in segments:
+        lab = seg.labels
+        frame = np.searchsorted(seg.timestamps_micros, lab.timestamps_micros)
+        pose = seg.world_from_vehicle[frame]
+        xy = np.einsum("nij,nj->ni", pose[:, :2, :2], lab.boxes[:, :2]) + pose[:, :2, 3]
+        tv = np.stack([lab.extra["sim_true_speed_x"], lab.extra["sim_true_speed_y"]], 1)
+        ta = np.stack([lab.extra["sim_true_accel_x"], lab.extra["sim_true_accel_y"]], 1)
+        v = np.einsum("nij,nj->ni", pose[:, :2, :2], tv)
+        a = np.einsum("nij,nj->ni", pose[:, :2, :2], ta)
+        ids = lab.object_ids.astype(str)
+        o = np.lexsort((frame, ids))
+        nxt = (ids[o][1:] == ids[o][:-1]) & (frame[o][1:] == frame[o][:-1] + 1)
+        nxt &= lab.types[o][:-1] == type_value
+        p, q = o[:-1][nxt], o[1:][nxt]
+        dt = ((seg.timestamps_micros[frame[q]] - seg.timestamps_micros[frame[p]]) * 1e-6)[:, None]
+        e_v.append(np.linalg.norm((xy[q] - xy[p]) / dt - 0.5 * (v[p] + v[q]), axis=1))
+        ball = np.linalg.norm((v[q] - v[p]) / dt - 0.5 * (a[p] + a[q]), axis=1)
+        e_a.append(np.maximum(0.0, ball - 0.5 * np.linalg.norm(a[q] - a[p], axis=1)))
+    return np.concatenate(e_v), np.concatenate(e_a)
+
+
+@pytest.mark.parametrize("type_value", [
+    pytest.param(1, id="vehicle"),
+    pytest.param(2, id="pedestrian", marks=pytest.mark.xfail(
+        strict=True, reason="the walkers' speed snap at waypoints (issue 11 item 4, "
+                            "docs/simulator.md); remove this mark with the fix")),
+    pytest.param(4, id="cyclist"),
+])
+def test_true_motion_is_the_exact_derivative_of_the_true_track(exact_segments, type_value):
+    # the maximum, not a median: one speed snap in thousands of frames is a defect; smooth
+    # motion integrated exactly stays far below these bounds (arcs and jerk: < 0.015 m/s)
+    e_v, e_a = _true_track_errors(exact_segments, type_value)
+    assert len(e_v) > 300
+    assert e_v.max() < 0.05
+    assert e_a.max() < 0.5
+
+
 @pytest.mark.parametrize("cls", ["vehicle", "pedestrian"])
-def test_labels_are_exact_derivatives(strong, cls):
+def test_labels_follow_the_label_model(strong, cls):
     gt = strong["classes"][cls]["gt"]
+    # issue 11 item 5: close to, but not, the truth, for static and moving objects
+    for part in ("all", "static", "moving"):
+        assert 0.005 <= gt["label_speed_error_mps"][part] <= 0.05, part
+        assert 0.01 <= gt["label_accel_error_mps2"][part] <= 0.10, part
+    # derived from the labelled boxes: the 1 s central difference of the labelled centres agrees
+    # with the labelled speed, and the smooth annotation error keeps the 0.2 s one close too
+    assert gt["fd_1s_speed_error_median_mps"] < 0.1
     assert gt["fd_speed_error_median_mps"] < 0.05
-    assert gt["fd_accel_error_median_mps2"] < 0.1
 
 
 @pytest.mark.parametrize("cls", ["vehicle", "pedestrian"])

@@ -208,3 +208,56 @@ def test_every_frame_has_objects_and_labels_in_range(strong_segments):
         assert counts.min() > 10
         assert np.all(np.hypot(seg.labels.boxes[:, 0], seg.labels.boxes[:, 1]) <= 75.0)
         np.testing.assert_array_less(0, seg.labels.boxes[:, 3:6])
+
+
+# --- issue 11's targets at full size (slow): 12 x 200 frames of a seed no other test or tuning uses
+
+WORLD_V2 = pytest.mark.xfail(strict=True, reason="needs world v2 (issue 11 items 1-4); remove "
+                                                 "this mark when the world lands")
+
+
+@pytest.fixture(scope="module")
+def full_v2():
+    cfg = SimConfig.for_profile("strong")
+    return stats_of_segments(simulate_segment(f"v{i}", scene_seed(11011, i), cfg) for i in range(12))
+
+
+@pytest.mark.slow
+@WORLD_V2
+def test_full_headings_off_the_ego_axes(full_v2):
+    veh = full_v2["classes"]["vehicle"]["gt"]
+    assert veh["moving_above_1_heading_off_axis_10deg_fraction"] >= 0.20
+    assert veh["heading_off_axis_10deg_fraction"] >= 0.15
+
+
+@pytest.mark.slow
+@WORLD_V2
+def test_full_ego_turns(full_v2):
+    assert full_v2["overall"]["ego_yaw_change_30deg_fraction"] >= 0.25
+
+
+@pytest.mark.slow
+@WORLD_V2
+def test_full_turning_traffic(full_v2):
+    veh = full_v2["classes"]["vehicle"]["gt"]
+    assert veh["moving_above_1_turning_0.15_fraction"] >= 0.05
+    assert veh["moving_above_1_lateral_accel_1_fraction"] >= 0.03
+
+
+@pytest.mark.slow
+@WORLD_V2
+def test_full_pedestrians_accelerate(full_v2):
+    ped = full_v2["classes"]["pedestrian"]["gt"]
+    assert ped["moving_above_0.2_accel_above_0.3_fraction"] >= 0.15
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cls", ["vehicle", "pedestrian",
+                                 # the first world's cyclists make emergency stops (8 m/s^2 in 0.5 s)
+                                 pytest.param("cyclist", marks=WORLD_V2)])
+def test_full_labels(full_v2, cls):
+    gt = full_v2["classes"][cls]["gt"]
+    for part in ("all", "static", "moving"):
+        assert 0.005 <= gt["label_speed_error_mps"][part] <= 0.05, part
+        assert 0.01 <= gt["label_accel_error_mps2"][part] <= 0.10, part
+    assert gt["fd_1s_speed_error_median_mps"] < 0.1

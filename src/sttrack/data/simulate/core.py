@@ -4,11 +4,14 @@ A segment is simulated in the map frame of :mod:`~sttrack.data.simulate.world` f
 ``BURN_IN_S`` seconds (so queues at the signal and gaps in traffic are already realistic at the
 first frame) plus ``config.frames`` recorded frames. Poses place the map at a random position and
 orientation of the world frame. Labels are the objects within ``range_m`` of the ego, in the vehicle
-frame of each frame, with ground-relative velocity and acceleration (exact derivatives of the
-trajectories) expressed along the vehicle axes.
+frame of each frame, labelled by :mod:`~sttrack.data.simulate.labels` (true box + a smooth
+annotation error; velocity and acceleration derived from the labelled track, ground-relative,
+along the vehicle axes); the true motion (exact derivatives of the trajectories) is kept in the
+``sim_true_*`` columns, and the detector sees the truth.
 
-Randomness: the scene seed gives three independent streams (world, sensor, detector), so the
-world and labels of a seed are identical for every detector profile.
+Randomness: the scene seed gives four independent streams (world, sensor, detector, labels), so
+the world and labels of a seed are identical for every detector profile, and the world and
+detections for every label setting.
 """
 
 from __future__ import annotations

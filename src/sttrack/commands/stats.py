@@ -14,7 +14,7 @@ import click
               default=None, help="Also write the statistics as JSON to this file.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def stats(data: Path, json_path: Path | None, quiet: bool) -> None:
-    """Print realism statistics: ground-truth motion, detector recall, errors and scores."""
+    """Print realism statistics: motion, the world's shape, label errors, detector quality."""
     from sttrack.commands._common import write_json_atomic
     from sttrack.data.stats import compute_stats, format_stats
 

@@ -51,13 +51,15 @@ def figures_of(result: dict[str, Any]) -> dict[str, dict[str, float]]:
         c = result["classes"].get(cls)
         if not c:
             continue
-        out[cls] = {
+        values = {
             "num_objects_gt": c["num_objects_gt"],
             "mota": c["mota"], "s_mota": c["s_mota"], "fp": c["fp"], "miss": c["miss"],
             "mismatch": c["mismatch"],
             "motp_vel": c["motp_s"]["velocity"]["all"],
             "motp_acc": c["motp_s"]["acceleration"]["all"],
         }
+        out[cls] = {k: None if v is None else int(v) if k == "num_objects_gt" else float(v)
+                    for k, v in values.items()}
     return out
 
 

@@ -19,15 +19,15 @@ from sttrack.geometry.transforms import inverse_pose, make_pose, rotate_vectors_
 SIZES = {1: (4.6, 2.0, 1.6), 2: (0.8, 0.7, 1.8), 4: (1.8, 0.7, 1.7)}
 
 
-def synthetic_segment(name: str, frames: int, seed: int) -> tuple[Segment, dict[str, BoxTable]]:
-    """An ego turning left at 6 m/s among 40 objects; labels, detections and two trackers."""
+def synthetic_segment(name: str, frames: int, seed: int, n_obj: int = 40
+                      ) -> tuple[Segment, dict[str, BoxTable]]:
+    """An ego turning left at 6 m/s among ``n_obj`` objects; labels, detections, two trackers."""
     rng = np.random.default_rng(seed)
     dt = 0.1
     ts = (1_000_000 + np.arange(frames) * 100_000).astype(np.int64)
     ego_yaw = 0.3 + 0.02 * np.arange(frames)
     ego_xy = np.cumsum(6.0 * dt * np.stack([np.cos(ego_yaw), np.sin(ego_yaw)], 1), 0) + [500, -200]
     poses = np.stack([make_pose(x, y, a, 0.3) for (x, y), a in zip(ego_xy, ego_yaw, strict=True)])
-    n_obj = 40
     types = rng.choice([1, 1, 1, 2, 2, 4], n_obj)
     start = ego_xy[0] + rng.uniform(-50, 50, (n_obj, 2))
     vel = rng.normal(0, 1, (n_obj, 2)) * np.where(types == 1, 6.0, 1.0)[:, None]

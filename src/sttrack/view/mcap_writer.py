@@ -17,6 +17,7 @@ Each update first deletes every entity of its topic, so a frame shows exactly it
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import tempfile
@@ -62,7 +63,7 @@ def _stamp(timestamp_micros: int) -> Timestamp:
 
 
 def _yaw_quaternion(yaw_rad: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw_rad / 2)), w=float(np.cos(yaw_rad / 2)))
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw_rad / 2), w=math.cos(yaw_rad / 2))
 
 
 def rotation_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
@@ -103,13 +104,25 @@ _EVENT_COLORS = {"id switch": Color(r=1.0, g=0.16, b=0.16, a=0.9),
 
 
 def _fmt(v: float) -> str:
-    return "null" if np.isnan(v) else f"{v:.3f}"
+    return "null" if math.isnan(v) else f"{v:.3f}"
 
 
-def _box_entity(ts: int, entity_id: str, box: np.ndarray, color: Color, label: str | None,
-                speed: np.ndarray, metadata: dict[str, str], scale: float = 1.0) -> SceneEntity:
-    """One box as an entity: cube, velocity arrow (if any motion) and text."""
-    x, y, z, length, width, height, yaw = (float(v) for v in box)
+def _box_entity(ts: int, entity_id: str, box: list[float], color: Color, label: str | None,
+                speed: tuple[float, float], metadata: dict[str, str], scale: float = 1.0
+                ) -> SceneEntity:
+    """One box as an entity: cube, velocity arrow (if any motion) and text.
+
+    Args:
+        ts: timestamp in microseconds.
+        entity_id: unique within the update.
+        box: the 7 box values (vehicle frame).
+        color: the cube's colour (the arrow's, opaque).
+        label: the text shown above the box (none if empty).
+        speed: (vx, vy) ground-relative velocity, null as 0.
+        metadata: key-value pairs shown by Foxglove.
+        scale: size factor of the cube (event markers are drawn around their box).
+    """
+    x, y, z, length, width, height, yaw = box
     entity = SceneEntity(
         timestamp=_stamp(ts), frame_id=VEHICLE_FRAME, id=entity_id,
         metadata=[KeyValuePair(key=k, value=v) for k, v in metadata.items()],
@@ -117,12 +130,11 @@ def _box_entity(ts: int, entity_id: str, box: np.ndarray, color: Color, label: s
                                        orientation=_yaw_quaternion(yaw)),
                              size=Vector3(x=length * scale, y=width * scale, z=height * scale),
                              color=color)])
-    v = np.nan_to_num(speed)
-    norm = float(np.hypot(v[0], v[1]))
+    norm = math.hypot(speed[0], speed[1])
     if norm > 0.05:
         entity.arrows.append(ArrowPrimitive(
             pose=Pose(position=Vector3(x=x, y=y, z=z + height / 2),
-                      orientation=_yaw_quaternion(float(np.arctan2(v[1], v[0])))),
+                      orientation=_yaw_quaternion(math.atan2(speed[1], speed[0]))),
             shaft_length=max(norm - 0.3, 0.05), shaft_diameter=0.1, head_length=0.3,
             head_diameter=0.3, color=Color(r=color.r, g=color.g, b=color.b, a=1.0)))
     if label:
@@ -147,29 +159,49 @@ def _class_name(t: int) -> str:
         return str(int(t))
 
 
-def _motion_metadata(table: BoxTable, r: int) -> dict[str, str]:
-    meta = {"class": _class_name(int(table.types[r])),
-            "speed_x": _fmt(table.speed[r, 0]), "speed_y": _fmt(table.speed[r, 1]),
-            "accel_x": _fmt(table.accel[r, 0]), "accel_y": _fmt(table.accel[r, 1])}
-    if table.scores is not None:
-        meta["score"] = f"{float(table.scores[r]):.3f}"
-    return meta
+class _Rows:
+    """A table's rows as Python values (indexing numpy per row costs more than the messages)."""
+
+    def __init__(self, table: BoxTable) -> None:
+        self.boxes: list[list[float]] = table.boxes.tolist()
+        self.speed: list[tuple[float, float]] = [
+            (vx, vy) for vx, vy in np.nan_to_num(table.speed).tolist()]
+        self.ids = None if table.object_ids is None else [str(i) for i in table.object_ids]
+        classes = {t: _class_name(t) for t in np.unique(table.types).tolist()}
+        scores = None if table.scores is None else table.scores.astype(np.float64).tolist()
+        self.meta = []
+        for r, (t, (vx, vy), (ax, ay)) in enumerate(zip(
+                table.types.tolist(), table.speed.tolist(), table.accel.tolist(), strict=True)):
+            meta = {"class": classes[t], "speed_x": _fmt(vx), "speed_y": _fmt(vy),
+                    "accel_x": _fmt(ax), "accel_y": _fmt(ay)}
+            if scores is not None:
+                meta["score"] = f"{scores[r]:.3f}"
+            self.meta.append(meta)
 
 
 def scene_messages(scene: Scene) -> Iterator[tuple[str, object, int]]:
     """Every message of a scene's MCAP file, as ``(topic, message, timestamp_micros)``."""
     ts_all = [int(t) for t in scene.timestamps_micros]
-    offsets = {}
-    if scene.labels is not None:
-        offsets["labels"] = scene.frame_offsets(scene.labels)
-    offsets["detections"] = scene.frame_offsets(scene.detections)
-    track_off = [scene.frame_offsets(t.tracks) for t in scene.trackers]
-    id_index = []
-    for t in scene.trackers:
-        assert t.tracks.object_ids is not None
+    lab = None if scene.labels is None else _Rows(scene.labels)
+    lab_off = None if scene.labels is None else scene.frame_offsets(scene.labels).tolist()
+    det = _Rows(scene.detections)
+    det_off = scene.frame_offsets(scene.detections).tolist()
+    assert scene.detections.scores is not None
+    det_color = [Color(r=_DET_RGB[0], g=_DET_RGB[1], b=_DET_RGB[2], a=0.1 + 0.6 * sc)
+                 for sc in scene.detections.scores.astype(np.float64).tolist()]
+    trk = [_Rows(t.tracks) for t in scene.trackers]
+    trk_off = [scene.frame_offsets(t.tracks).tolist() for t in scene.trackers]
+    colors = []
+    for k, t in enumerate(scene.trackers):
         names: dict[str, int] = {}
-        id_index.append(np.array([names.setdefault(str(i), len(names))
-                                  for i in t.tracks.object_ids], np.int64))
+        index = [names.setdefault(i, len(names)) for i in trk[k].ids or []]
+        used = (np.ones(len(t.tracks), bool) if t.events is None
+                else t.events.track_status != PR_UNUSED).tolist()
+        # A track below the score cutoff is drawn fainter: the evaluation ignores it.
+        colors.append([id_color(i, 0.6 if u else 0.2) for i, u in zip(index, used, strict=True)])
+    length, width, height = EGO_SIZE_M
+    ego_box = [0.0, 0.0, height / 2, length, width, height, 0.0]
+    ego_color = Color(r=0.24, g=0.86, b=0.52, a=0.7)
     for f, ts in enumerate(ts_all):
         pose = scene.world_from_vehicle[f]
         qx, qy, qz, qw = rotation_quaternion(pose[:3, :3])
@@ -177,71 +209,56 @@ def scene_messages(scene: Scene) -> Iterator[tuple[str, object, int]]:
             timestamp=_stamp(ts), parent_frame_id=WORLD_FRAME, child_frame_id=VEHICLE_FRAME,
             translation=Vector3(x=float(pose[0, 3]), y=float(pose[1, 3]), z=float(pose[2, 3])),
             rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)), ts
-        length, width, height = EGO_SIZE_M
-        yield "/ego", _frame_update(ts, [_box_entity(
-            ts, "ego", np.array([0.0, 0.0, height / 2, length, width, height, 0.0]),
-            Color(r=0.24, g=0.86, b=0.52, a=0.7), None, np.zeros(2), {})]), ts
-        if scene.labels is not None:
-            lab = scene.labels
-            assert lab.object_ids is not None
-            off = offsets["labels"]
+        yield "/ego", _frame_update(ts, [_box_entity(ts, "ego", ego_box, ego_color, None,
+                                                     (0.0, 0.0), {})]), ts
+        if lab is not None and lab_off is not None:
+            assert lab.ids is not None
             yield "/labels", _frame_update(ts, [
-                _box_entity(ts, f"gt/{lab.object_ids[r]}", lab.boxes[r], _GT_COLOR,
-                            str(lab.object_ids[r]), lab.speed[r],
-                            {"object_id": str(lab.object_ids[r]), **_motion_metadata(lab, r)})
-                for r in range(off[f], off[f + 1])]), ts
-        det = scene.detections
-        off = offsets["detections"]
-        assert det.scores is not None
+                _box_entity(ts, f"gt/{lab.ids[r]}", lab.boxes[r], _GT_COLOR, lab.ids[r],
+                            lab.speed[r], {"object_id": lab.ids[r], **lab.meta[r]})
+                for r in range(lab_off[f], lab_off[f + 1])]), ts
         yield "/detections", _frame_update(ts, [
-            _box_entity(ts, f"det/{r - off[f]}", det.boxes[r],
-                        Color(r=_DET_RGB[0], g=_DET_RGB[1], b=_DET_RGB[2],
-                              a=0.1 + 0.6 * float(det.scores[r])),
-                        None, det.speed[r], _motion_metadata(det, r))
-            for r in range(off[f], off[f + 1])]), ts
+            _box_entity(ts, f"det/{r - det_off[f]}", det.boxes[r], det_color[r], None,
+                        det.speed[r], det.meta[r])
+            for r in range(det_off[f], det_off[f + 1])]), ts
         for k, tracker in enumerate(scene.trackers):
-            tab, off, ev = tracker.tracks, track_off[k], tracker.events
-            assert tab.object_ids is not None
+            rows, off, ev = trk[k], trk_off[k], tracker.events
+            assert rows.ids is not None
             topic = f"/tracks/{topic_name(tracker.name)}"
             entities = []
             events = []
             seen: set[str] = set()
             for r in range(off[f], off[f + 1]):
-                oid = str(tab.object_ids[r])
+                oid = rows.ids[r]
                 # Entity ids must be unique per update; a duplicated track id keeps its row.
                 entity_id = f"trk/{oid}" if oid not in seen else f"trk/{oid}#{r - off[f]}"
                 seen.add(oid)
-                meta = {"object_id": oid, **_motion_metadata(tab, r)}
+                meta = {"object_id": oid, **rows.meta[r]}
                 if ev is not None:
-                    meta["status"] = _STATUS[int(ev.track_status[r])]
-                    meta["id_switch"] = str(int(ev.mismatches[r]) > 0).lower()
-                    if ev.track_gt[r] >= 0 and scene.labels is not None:
-                        assert scene.labels.object_ids is not None
-                        meta["matched_gt"] = str(scene.labels.object_ids[ev.track_gt[r]])
-                    kinds = (["id switch"] if ev.mismatches[r] > 0 else []) + (
-                        ["false positive"] if ev.track_status[r] == PR_FP else [])
+                    status = int(ev.track_status[r])
+                    switch = int(ev.mismatches[r]) > 0
+                    meta["status"] = _STATUS[status]
+                    meta["id_switch"] = "true" if switch else "false"
+                    if ev.track_gt[r] >= 0 and lab is not None and lab.ids is not None:
+                        meta["matched_gt"] = lab.ids[int(ev.track_gt[r])]
+                    kinds = (["id switch"] if switch else []) + (
+                        ["false positive"] if status == PR_FP else [])
                     for kind in kinds:
-                        events.append(_box_entity(ts, f"{kind}/{r - off[f]}", tab.boxes[r],
+                        events.append(_box_entity(ts, f"{kind}/{r - off[f]}", rows.boxes[r],
                                                   _EVENT_COLORS[kind], f"{kind} {oid}",
-                                                  np.zeros(2), {"event": kind, "object_id": oid},
+                                                  (0.0, 0.0), {"event": kind, "object_id": oid},
                                                   scale=1.3))
-                # A track below the score cutoff is drawn fainter: the evaluation ignores it.
-                used = ev is None or ev.track_status[r] != PR_UNUSED
-                entities.append(_box_entity(ts, entity_id, tab.boxes[r],
-                                            id_color(int(id_index[k][r]), 0.6 if used else 0.2),
-                                            oid, tab.speed[r], meta))
+                entities.append(_box_entity(ts, entity_id, rows.boxes[r], colors[k][r], oid,
+                                            rows.speed[r], meta))
             yield topic, _frame_update(ts, entities), ts
-            if ev is not None and scene.labels is not None:
-                lab = scene.labels
-                assert lab.object_ids is not None
-                loff = offsets["labels"]
-                for r in range(loff[f], loff[f + 1]):
-                    if ev.gt_status[r] == GT_MISS:
-                        oid = str(lab.object_ids[r])
-                        events.append(_box_entity(ts, f"miss/{oid}", lab.boxes[r],
-                                                  _EVENT_COLORS["miss"], f"miss {oid}",
-                                                  np.zeros(2), {"event": "miss", "object_id": oid},
-                                                  scale=1.3))
+            if ev is not None and lab is not None and lab_off is not None:
+                assert lab.ids is not None
+                missed = np.flatnonzero(ev.gt_status[lab_off[f]:lab_off[f + 1]] == GT_MISS)
+                for r in (missed + lab_off[f]).tolist():
+                    oid = lab.ids[r]
+                    events.append(_box_entity(ts, f"miss/{oid}", lab.boxes[r],
+                                              _EVENT_COLORS["miss"], f"miss {oid}", (0.0, 0.0),
+                                              {"event": "miss", "object_id": oid}, scale=1.3))
                 yield f"{topic}/events", _frame_update(ts, events), ts
 
 

@@ -187,16 +187,45 @@ def test_library_folder_api_matches_cli(folders, capsys, tmp_path):
 
 @pytest.mark.parametrize("workers", [1, 2], ids=["in process", "two workers"])
 def test_second_pass_rereads_beyond_the_cache_bound(folders, monkeypatch, workers):
+    """Pass 2 takes the segments pass 1 kept and re-reads the others. The tracks files are
+    deleted between the passes, so a kept segment keeps its IDF1 counts and a re-read one has
+    no tracks left: a cache that ignores its bound (or keeps nothing) fails."""
     import importlib
 
     evaluate_module = importlib.import_module("sttrack.metrics.evaluate")
-
     data, tracks = folders
-    cached = evaluate_folder(data.root, tracks, progress=False, workers=workers)
-    monkeypatch.setattr(evaluate_module, "CACHE_BYTES", 0)
-    reread = evaluate_folder(data.root, tracks, progress=False, workers=workers)
-    assert reread.to_json() == cached.to_json()
-    assert np.array_equal(reread.identity, cached.identity) and cached.identity[0, 0] > 0
+    reference = evaluate_folder(data.root, tracks, progress=False, workers=workers)
+    assert reference.identity[:2, 0].min() > 0  # IDTP of vehicles and pedestrians
+    saved = {p: p.read_bytes() for p in tracks.glob("*.parquet")}
+    best_cutoffs = evaluate_module.EvalResult.best_cutoffs
+
+    def delete_tracks_then_best_cutoffs(self):
+        for p in saved:
+            p.unlink(missing_ok=True)
+        return best_cutoffs(self)
+
+    def run(cache_bytes):
+        with monkeypatch.context() as m:
+            m.setattr(evaluate_module, "CACHE_BYTES", cache_bytes)
+            m.setattr(evaluate_module.EvalResult, "best_cutoffs", delete_tracks_then_best_cutoffs)
+            result = evaluate_folder(data.root, tracks, progress=False, workers=workers)
+        for p, content in saved.items():
+            p.write_bytes(content)
+        assert np.array_equal(result.clear, reference.clear)
+        assert result.identity_cutoffs == reference.identity_cutoffs
+        return result
+
+    config = reference.config
+    seg0, _ = evaluate_module._load_sequences("seg0", str(data.root), str(tracks), 2, config)
+    seg0_alone = evaluate_module._segment_result(seg0, 2, config, reference.identity_cutoffs,
+                                                 clear=False)
+    assert np.array_equal(run(evaluate_module.CACHE_BYTES).identity, reference.identity)
+    nothing = run(0).identity
+    assert nothing[:, 0].max() == 0 and nothing[:, 2].max() == 0  # no IDTP, no IDFP
+    assert np.array_equal(nothing[:, 1], reference.identity[:, 0] + reference.identity[:, 1])
+    only_seg0 = run(evaluate_module._sequences_nbytes(seg0)).identity
+    assert np.array_equal(only_seg0[:, [0, 2]], seg0_alone.identity[:, [0, 2]])
+    assert np.array_equal(only_seg0[:, 1], nothing[:, 1] - seg0_alone.identity[:, 0])
 
 
 def test_help(capsys):

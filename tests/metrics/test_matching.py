@@ -133,3 +133,96 @@ def test_frame_edges_hold_every_pair_with_positive_iou():
         np.testing.assert_allclose(got, want, atol=1e-12)
         assert (want > 0).sum() == e_off[f + 1] - e_off[f] > 5
         assert np.all(np.diff(eg[sl]) >= 0)
+
+
+# GT eviction where the matching is not a lone pair: a gt or a pred of the frame has two
+# can-match partners, so the pair goes through the full per-cutoff matching (issue 16).
+MULTI_CANDIDATE_EVICTION = [
+    ("old gt present: a swap next to a spare pred is 2 mismatches, not 3",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}),
+      ([A, B], [1, 2, 3], {(A, 2): 0.9, (A, 3): 0.6, (B, 1): 0.9})],
+     {"matches": 4, "fp": 1, "miss": 0, "mismatch": 2}),
+    ("old gt absent: the taken pred's gt is evicted",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}), ([B], [1, 3], {(B, 1): 0.9, (B, 3): 0.6})],
+     {"matches": 3, "fp": 1, "miss": 0, "mismatch": 2}),
+    ("two gts, two preds: one absent old gt evicted, one present not",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}),
+      ([B, C], [1, 2], {(B, 1): 0.9, (C, 1): 0.6, (C, 2): 0.8, (B, 2): 0.3})],
+     {"matches": 4, "fp": 0, "miss": 0, "mismatch": 2}),
+    ("evicted gt returns: its pred is taken again, an eviction each time",
+     [([A], [1], {(A, 1): 0.9}), ([B], [1, 2], {(B, 1): 0.9, (B, 2): 0.6}),
+      ([A], [1, 3], {(A, 1): 0.9, (A, 3): 0.8})],
+     {"matches": 3, "fp": 2, "miss": 0, "mismatch": 2}),
+    ("the kept pair of a multi-candidate frame is no eviction",
+     [([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}),
+      ([A], [1, 2], {(A, 1): 0.6, (A, 2): 0.9})],
+     {"matches": 3, "fp": 1, "miss": 0, "mismatch": 0}),
+]
+
+
+@pytest.mark.parametrize(("frames", "expected"), [r[1:] for r in MULTI_CANDIDATE_EVICTION],
+                         ids=[r[0] for r in MULTI_CANDIDATE_EVICTION])
+def test_gt_eviction_with_multiple_candidates(frames, expected):
+    seq = seq_from(frames)
+    # The last frame has a gt or a pred with two can-match partners (not an isolated pair).
+    f = seq.num_frames - 1
+    ok = slice(seq.edge_off[f], seq.edge_off[f + 1])
+    gts, preds = seq.edge_gt[ok][seq.edge_ok[ok]], seq.edge_pr[ok][seq.edge_ok[ok]]
+    assert np.bincount(gts).max() > 1 or np.bincount(preds).max() > 1
+    got = counts_of(seq)
+    assert {k: got[k] for k in expected} == expected
+
+
+def test_eviction_needs_the_old_gt_absent_not_merely_uncounted():
+    """A gt above the evaluated level is still in the frame: taking its pred is no eviction."""
+    import dataclasses
+
+    seq = seq_from([([A, B], [1, 2], {(A, 1): 0.9, (B, 2): 0.9}),
+                    ([A, B], [1, 3], {(B, 1): 0.9, (B, 3): 0.6})])
+    counted = np.ones(len(seq.gt_code), bool)
+    counted[2] = False  # A in frame 1: unmatched and above the level
+    got = counts_of(dataclasses.replace(seq, gt_counts=counted))
+    assert got == {"num_gt": 3, "matches": 3, "fp": 1, "miss": 0, "mismatch": 1}
+
+
+def _cutoff_edge_sequence():
+    """Scores equal to cutoffs on every path of the sweep: a multi-candidate frame, a kept pair
+    in a multi-candidate frame, and a repeated id whose first row passes only the lower cutoff.
+
+    f0: A with preds 1 (IoU 0.9) and 2 (0.6), both scored 0.37.
+    f1: A with preds 1 (0.6, kept from memory) and 3 (0.9), both 0.37.
+    f2: A with two rows of id 1 (the first, far, scored 0.2; the second 0.6 on A, 0.37) and
+        pred 4 (0.9 on A, 0.37).
+    """
+    from sttrack.metrics.sequence import ClassSequence
+
+    frames = [([A], [1, 2], np.array([[0.9, 0.6]])),
+              ([A], [1, 3], np.array([[0.6, 0.9]])),
+              ([A], [1, 1, 4], np.array([[0.0, 0.6, 0.9]]))]
+    scores = [np.array([0.37, 0.37]), np.array([0.37, 0.37]), np.array([0.2, 0.37, 0.37])]
+    return ClassSequence.from_similarity(frames, 0.5, scores)
+
+
+def test_a_score_equal_to_a_cutoff_passes_it_on_every_path():
+    from sttrack.metrics.matching import F_FP, F_MATCHES, F_MISMATCH, F_MISS, F_NUM_GT
+
+    seq = _cutoff_edge_sequence()
+    counts = clear_counts(seq, float32_cutoffs((0.0, 0.2, 0.37, 0.38)), 0)[0, 0]
+    got = [tuple(int(x) for x in row[[F_NUM_GT, F_MATCHES, F_FP, F_MISS, F_MISMATCH]])
+           for row in counts]
+    assert got == [
+        (3, 3, 3, 0, 1),  # 0.00: f2's first row of id 1 is used (an FP), A takes pred 4
+        (3, 3, 3, 0, 1),  # 0.20: the same (0.2 passes 0.2; the second row still waits)
+        (3, 3, 3, 0, 0),  # 0.37: every 0.37 passes; f2's second row of id 1 keeps A's pair
+        (3, 0, 0, 3, 0),  # 0.38: nothing passes
+    ]
+
+
+def test_identity_counts_use_the_preds_at_their_score():
+    from sttrack.metrics.identity import identity_counts
+
+    seq = _cutoff_edge_sequence()
+    alphas = np.array([0.5])
+    assert identity_counts(seq, 0.37, alphas)[0].tolist() == [3, 0, 3]  # A <-> 1 in 3 frames
+    assert identity_counts(seq, 0.2, alphas)[0].tolist() == [2, 1, 4]  # f2 uses the far row
+    assert identity_counts(seq, 0.38, alphas)[0].tolist() == [0, 3, 0]

@@ -99,10 +99,42 @@ def test_no_joint_fits_heads_on_frozen_queries(data, tmp_path):
 
 
 def test_validation_metrics_reported(data, tmp_path):
-    summary = _run(data, tmp_path / "v.pt", TINY)
+    # The reported figures, recomputed here from the saved model on the validation segments,
+    # one sample at a time: right = the best context detection is the own one with p > 0.5, or
+    # no detection has p > 0.5 when the own one is not in the context.
+    from sttrack.training.loop import _forward, _to_torch
+    from sttrack.training.samples import build_samples, make_batch
+
+    out = tmp_path / "v.pt"
+    summary = _run(data, out, TINY)
+    model, _ = load_model(out)
+    folder = DatasetFolder(data)
+    _, val_names = split_segments(folder.segment_names(), TINY.val_fraction)
+    assert val_names
+    right = total = 0
+    vel_errors = []
+    for name in val_names:
+        s = build_samples(folder.read_segment(name), TINY.samples)
+        t = _to_torch(make_batch(s, np.arange(len(s))), torch.device("cpu"))
+        with torch.no_grad():
+            o = _forward(model, t)
+        prob = torch.sigmoid(o["logits"]).numpy()
+        labels = t["ctx_label"].numpy()
+        for p, lab in zip(prob, labels, strict=True):
+            if lab.max() > 0:
+                right += int(np.argmax(p) == np.argmax(lab) and p.max() > 0.5)
+            else:
+                right += int(p.max() <= 0.5)
+            total += 1
+        err = np.linalg.norm((o["state_t"] - t["target_t"]).numpy()[:, 2:4], axis=1)
+        vel_errors += err[np.isfinite(err)].tolist()
     val = summary["val"]
-    assert 0.0 <= val["assoc_accuracy"] <= 1.0 and val["vel_err_mps"] > 0
-    assert "val_no_appearance" in summary and summary["samples_per_s"] > 0
+    assert val["assoc_accuracy"] == pytest.approx(right / total, abs=1e-6)
+    assert val["vel_err_mps"] == pytest.approx(np.mean(vel_errors), rel=1e-5)
+    assert 0.0 < right / total < 1.0  # a 12-step model: neither all right nor all wrong
+    # without embeddings the same model gives other figures
+    assert summary["val_no_appearance"]["assoc"] != pytest.approx(val["assoc"], rel=1e-6)
+    assert summary["samples_per_s"] > 0
 
 
 def test_track_length_is_saved(data, tmp_path):

@@ -5,9 +5,10 @@ labelled tracks, so they are close to, but not, the physical truth. This module 
 
 **Annotation error.** A labelled box is the true box plus a small, temporally smooth error:
 
-- centre: ``e(t) = sigma_c * g(t)`` per world axis, where ``g`` is white noise convolved with a
+- centre: ``e(t) = sigma_c * g(t)`` per world axis, where ``g`` is white noise smoothed by a
   Gaussian kernel of standard deviation ``error_corr_s`` and scaled to unit variance (a smooth
-  stationary process with autocorrelation ``exp(-tau^2 / (4 error_corr_s^2))``);
+  stationary process with autocorrelation ``exp(-tau^2 / (4 error_corr_s^2))``, synthesised in
+  the frequency domain, see :func:`smooth_noise`);
 - heading: the same kind of process with ``sigma_h``;
 - size: one relative error per track and dimension, ``(l, w, h) * (1 + sigma_s n)`` (the box
   bottom stays on the ground).
@@ -31,15 +32,12 @@ derivative).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numba
 import numpy as np
 
 from sttrack.data.simulate.config import LabelModel
-from sttrack.geometry.transforms import wrap_angle
-
-_KERNEL_HALF_WIDTH = 4.0
-"""Half-width of the truncated Gaussian kernel, in kernel standard deviations."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,7 +45,8 @@ class LabelledGrid:
     """Labels of one segment on the dense frames x objects grid.
 
     Attributes:
-        boxes: (T, A, 7) labelled boxes in the vehicle frame of each frame.
+        boxes: (T, A, 7) labelled boxes in the vehicle frame of each frame (the true boxes where
+            the object is not labelled).
         speed: (T, A, 2) labelled ground-relative velocity in the vehicle frame (0 where not kept).
         accel: (T, A, 2) labelled ground-relative acceleration in the vehicle frame.
         kept: (T, A) bool: a label row exists (labelled in range and its labelled centre within
@@ -77,26 +76,38 @@ def _fast_length(n: int) -> int:
 
 
 def smooth_noise(rng: np.random.Generator, shape: tuple[int, ...], corr_frames: float) -> np.ndarray:
-    """Unit-variance stationary Gaussian-smoothed white noise along axis 0.
+    """Unit-variance stationary Gaussian processes along axis 0, autocorrelation ``exp(-k^2 / (4 s^2))``.
+
+    This is white noise smoothed by a Gaussian kernel of standard deviation ``s = corr_frames``,
+    synthesised in the frequency domain (spectral density ``exp(-w^2 s^2)``, as the kernel's
+    squared transform): random cosine and sine amplitudes for the frequencies that carry the
+    power, on a period long enough (``frames + 8 s``) that the two ends are uncorrelated.
 
     Args:
         rng: random stream.
         shape: (T, ...) output shape.
-        corr_frames: standard deviation of the Gaussian kernel, in frames (> 0).
+        corr_frames: standard deviation of the smoothing kernel, in frames (> 0).
 
     Returns:
-        (T, ...) array; every entry has variance 1 (the noise is drawn beyond both ends, so there
-        is no edge effect).
+        (T, ...) array; every entry has variance exactly 1 in expectation (stationary: no edge
+        effect).
     """
-    half = int(np.ceil(_KERNEL_HALF_WIDTH * corr_frames))
-    k = np.exp(-0.5 * (np.arange(-half, half + 1) / corr_frames) ** 2)
-    k /= np.sqrt(np.sum(k * k))
     frames = shape[0]
-    white = rng.standard_normal((frames + 2 * half, *shape[1:]))
-    n = _fast_length(frames + 4 * half + 1)  # linear, not circular, convolution
-    spec = np.fft.rfft(white, n=n, axis=0) * np.fft.rfft(k, n=n).reshape((-1,) + (1,) * (len(shape) - 1))
-    full = np.fft.irfft(spec, n=n, axis=0)
-    return full[2 * half: 2 * half + frames]
+    series = int(np.prod(shape[1:]))
+    # period: the ends uncorrelated, and >= 4 frequency bins per spectral standard deviation
+    n = _fast_length(int(np.ceil(max(frames + 8.0 * corr_frames + 1.0, 8.0 * np.pi * corr_frames))))
+    # the spectrum is below 1e-12 of its peak beyond w s = 5.26
+    top = min((n - 1) // 2, int(np.ceil(5.26 * n / (2.0 * np.pi * corr_frames))))
+    power = np.exp(-((2.0 * np.pi * corr_frames / n) * np.arange(top + 1)) ** 2)
+    power[1:] *= 2.0  # +-j both carry power; the one-sided sum counts them once
+    amp = np.sqrt(power / power.sum())
+    coef = rng.standard_normal((2, series, top + 1))
+    spec = np.zeros((series, n // 2 + 1), np.complex128)
+    # irfft: x_t = (X_0 + 2 sum_j Re(X_j e^{2 pi i j t / n})) / n
+    spec[:, : top + 1] = 0.5 * n * amp * (coef[0] - 1j * coef[1])
+    spec[:, 0] = n * amp[0] * coef[0, :, 0]
+    x = np.fft.irfft(spec, n=n, axis=1)[:, :frames]
+    return np.ascontiguousarray(x.T).reshape(shape)
 
 
 @numba.njit(cache=True)
@@ -187,6 +198,52 @@ def local_quadratic_motion(xy: np.ndarray, valid: np.ndarray, dt_s: float, speed
                             int(speed_half_window), int(accel_half_window))
 
 
+@numba.njit(cache=True)
+def _annotate(boxes: np.ndarray, labelled: np.ndarray, poses: np.ndarray, noise: np.ndarray,
+              size_scale: np.ndarray, center_sigma: float, heading_sigma: float,
+              range_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Labelled boxes, the mask of kept rows and the world-frame labelled centres."""
+    frames, n_obj = labelled.shape
+    out = boxes.copy()
+    kept = np.zeros((frames, n_obj), np.bool_)
+    xy_world = np.zeros((frames, n_obj, 2))
+    for t in range(frames):
+        r00, r01, r10, r11 = poses[t, 0, 0], poses[t, 0, 1], poses[t, 1, 0], poses[t, 1, 1]
+        tx, ty = poses[t, 0, 3], poses[t, 1, 3]
+        for a in range(n_obj):
+            if not labelled[t, a]:
+                continue
+            x, y = boxes[t, a, 0], boxes[t, a, 1]
+            # the annotation error is smooth in the world frame
+            xw = r00 * x + r01 * y + tx + center_sigma * noise[t, a, 0]
+            yw = r10 * x + r11 * y + ty + center_sigma * noise[t, a, 1]
+            xy_world[t, a, 0], xy_world[t, a, 1] = xw, yw
+            lx = r00 * (xw - tx) + r10 * (yw - ty)
+            ly = r01 * (xw - tx) + r11 * (yw - ty)
+            out[t, a, 0], out[t, a, 1] = lx, ly
+            for d in range(3):
+                out[t, a, 3 + d] = boxes[t, a, 3 + d] * size_scale[a, d]
+            out[t, a, 2] = boxes[t, a, 2] + 0.5 * (out[t, a, 5] - boxes[t, a, 5])
+            h = (boxes[t, a, 6] + heading_sigma * noise[t, a, 2] + math.pi) % (2.0 * math.pi) - math.pi
+            out[t, a, 6] = h - 2.0 * math.pi if h >= math.pi else h
+            kept[t, a] = lx * lx + ly * ly <= range_m * range_m
+    return out, kept, xy_world
+
+
+@numba.njit(cache=True)
+def _to_vehicle(vec: np.ndarray, valid: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """(T, A, 2) world-frame vectors rotated into the vehicle frame of each frame (0 elsewhere)."""
+    frames, n_obj = valid.shape
+    out = np.zeros((frames, n_obj, 2))
+    for t in range(frames):
+        r00, r01, r10, r11 = poses[t, 0, 0], poses[t, 0, 1], poses[t, 1, 0], poses[t, 1, 1]
+        for a in range(n_obj):
+            if valid[t, a]:
+                out[t, a, 0] = r00 * vec[t, a, 0] + r10 * vec[t, a, 1]
+                out[t, a, 1] = r01 * vec[t, a, 0] + r11 * vec[t, a, 1]
+    return out
+
+
 def window_frames(window_s: float, dt_s: float) -> int:
     """The half-width W in frames of a smoothing window of ``window_s`` seconds (at least 1)."""
     return max(1, int(round(window_s / dt_s)))
@@ -216,24 +273,12 @@ def label_objects(rng: np.random.Generator, boxes: np.ndarray, labelled: np.ndar
     noise[:, cols] = smooth_noise(rng, (frames, len(cols), 3), model.error_corr_s / dt_s)
     size_scale = np.maximum(1.0 + model.size_sigma_frac * rng.standard_normal((n_obj, 3)), 0.5)
 
-    r00, r01 = world_from_vehicle[:, 0, 0, None], world_from_vehicle[:, 0, 1, None]
-    r10, r11 = world_from_vehicle[:, 1, 0, None], world_from_vehicle[:, 1, 1, None]
-    tx, ty = world_from_vehicle[:, 0, 3, None], world_from_vehicle[:, 1, 3, None]
-    x, y = boxes[..., 0], boxes[..., 1]
-    # world-frame labelled centres (the annotation error is smooth in the world)
-    xw = r00 * x + r01 * y + tx + model.center_sigma_m * noise[..., 0]
-    yw = r10 * x + r11 * y + ty + model.center_sigma_m * noise[..., 1]
-    out = boxes.copy()
-    out[..., 0] = r00 * (xw - tx) + r10 * (yw - ty)
-    out[..., 1] = r01 * (xw - tx) + r11 * (yw - ty)
-    out[..., 3:6] = boxes[..., 3:6] * size_scale[None]
-    out[..., 2] = boxes[..., 2] + 0.5 * (out[..., 5] - boxes[..., 5])
-    out[..., 6] = wrap_angle(boxes[..., 6] + model.heading_sigma_rad * noise[..., 2])
-    kept = labelled & (np.hypot(out[..., 0], out[..., 1]) <= range_m)
-
-    xy_world = np.stack([xw, yw], axis=-1)
+    poses = np.ascontiguousarray(world_from_vehicle, np.float64)
+    out, kept, xy_world = _annotate(np.ascontiguousarray(boxes, np.float64),
+                                    np.ascontiguousarray(labelled, np.bool_), poses, noise,
+                                    size_scale, float(model.center_sigma_m),
+                                    float(model.heading_sigma_rad), float(range_m))
     v, a = local_quadratic_motion(xy_world, kept, dt_s, window_frames(model.speed_window_s, dt_s),
                                   window_frames(model.accel_window_s, dt_s))
-    speed = np.stack([r00 * v[..., 0] + r10 * v[..., 1], r01 * v[..., 0] + r11 * v[..., 1]], axis=-1)
-    accel = np.stack([r00 * a[..., 0] + r10 * a[..., 1], r01 * a[..., 0] + r11 * a[..., 1]], axis=-1)
+    speed, accel = _to_vehicle(v, kept, poses), _to_vehicle(a, kept, poses)
     return LabelledGrid(boxes=out, speed=speed, accel=accel, kept=kept)

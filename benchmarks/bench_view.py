@@ -57,7 +57,7 @@ def main() -> None:
         mcap = root / "out" / "bench.mcap"
         ready = per_frame = boxes = float("nan")
         if chromium.available():
-            report = chromium.run_test_hook(page, ["bench"], timeout_s=600)
+            report = chromium.run_test_hook_real_time(page, ["bench"])
             ready = report["readyMs"]
             per_frame = report["steps"][0]["msPerFrame"]
             boxes = report["steps"][0]["boxesPerFrame"]

@@ -89,6 +89,64 @@ def compute(work_dir: Path | None = None, checkpoint: Path | None = None,
     return {"split": dict(SPLIT), "trackers": {r.name: figures_of(r.result) for r in runs}}
 
 
+E2E_SPLIT = {"scenes": 1, "frames": 40, "seed": 7, "detector": "strong"}
+"""The split of ``tests/tracking/test_end_to_end.py`` (``sttrack track`` and ``sttrack eval``)."""
+
+DEMO_ARGS = ("--scenes", "1", "--frames", "40", "--workers", "1", "--trackers", "kf,state-head")
+"""The ``sttrack demo`` run of ``tests/test_demo.py`` (the demo's own seed)."""
+
+
+def run_cli_split(work_dir: Path, tracker: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``sttrack track`` then ``sttrack eval`` of one tracker on the :data:`E2E_SPLIT` folder.
+
+    The folder is simulated into ``work_dir/sim`` on first use.
+
+    Returns:
+        The evaluation JSON and the ``--stats`` JSON.
+    """
+    import warnings
+
+    from sttrack.cli import main as cli
+
+    data = work_dir / "sim"
+    if not data.exists():
+        from sttrack.data.simulate import simulate_dataset
+
+        simulate_dataset(data, scenes=E2E_SPLIT["scenes"], frames=E2E_SPLIT["frames"],
+                         seed=E2E_SPLIT["seed"], detector=E2E_SPLIT["detector"], progress=False)
+    out = work_dir / f"tracks-{tracker}"
+    stats = work_dir / f"stats-{tracker}.json"
+    cli(["track", "--data", str(data), "--tracker", tracker, "--out", str(out),
+         "--stats", str(stats)])
+    result = work_dir / f"eval-{tracker}.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cli(["eval", "--data", str(data), "--tracks", str(out), "--json", str(result)])
+    return json.loads(result.read_text()), json.loads(stats.read_text())
+
+
+def run_demo(out: Path) -> dict[str, dict[str, Any]]:
+    """``sttrack demo --out OUT`` with :data:`DEMO_ARGS`; returns the evaluation JSON per tracker."""
+    from sttrack.cli import main as cli
+
+    cli(["demo", "--out", str(out), *DEMO_ARGS])
+    return {name: json.loads((out / "eval" / f"{name}.json").read_text())
+            for name in ("kf", "state-head")}
+
+
+def compute_all() -> dict[str, Any]:
+    """Every pinned section: the split, the end-to-end CLI run, the demo run."""
+    with tempfile.TemporaryDirectory(prefix="sttrack-pinned-") as tmp:
+        root = Path(tmp)
+        data = compute(root / "split")
+        (root / "e2e").mkdir()
+        data["end_to_end"] = {"split": dict(E2E_SPLIT), "trackers": {
+            name: figures_of(run_cli_split(root / "e2e", name)[0]) for name in ("kf", "state-head")}}
+        data["demo"] = {"args": list(DEMO_ARGS), "trackers": {
+            name: figures_of(r) for name, r in run_demo(root / "demo").items()}}
+    return data
+
+
 def load_pins() -> dict[str, Any]:
     """The pinned figures (``tests/pinned_accuracy.json``)."""
     pins: dict[str, Any] = json.loads(PINS_PATH.read_text())
@@ -121,14 +179,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help=f"rewrite {PINS_PATH.name}")
     parser.add_argument("--checkpoint", type=Path, default=None, help="STT checkpoint to use")
     args = parser.parse_args(argv)
-    data = compute(checkpoint=args.checkpoint)
+    if args.write and args.checkpoint is not None:
+        parser.error("--write pins the shipped checkpoint; drop --checkpoint")
+    # with --checkpoint (a candidate checkpoint), only the split that runs stt
+    data = compute(checkpoint=args.checkpoint) if args.checkpoint is not None else compute_all()
     text = json.dumps(data, indent=2, sort_keys=True) + "\n"
     print(text, end="")
     if PINS_PATH.exists():
         pins = load_pins()
-        for name in TRACKERS:
-            for line in differences(data["trackers"].get(name, {}), pins["trackers"].get(name, {})):
-                print(f"{name}: {line}", file=sys.stderr)
+        for section, got, want in (("split", data, pins), *(
+                (key, data[key], pins.get(key, {})) for key in ("end_to_end", "demo") if key in data)):
+            for name in sorted(set(got["trackers"]) | set(want.get("trackers", {}))):
+                for line in differences(got["trackers"].get(name, {}),
+                                        want.get("trackers", {}).get(name, {})):
+                    print(f"{section} {name}: {line}", file=sys.stderr)
     if args.write:
         tmp = PINS_PATH.with_name(f".{PINS_PATH.name}.{os.getpid()}.tmp")
         tmp.write_text(text)

@@ -1,12 +1,11 @@
 from __future__ import annotations
 
-import json
-
 import pytest
 
 from sttrack.cli import main
 from sttrack.errors import InputError
 from sttrack.pipeline import RUN_MARKER, staged_output
+from tests import pinned
 
 
 def test_staged_output_replaces_only_previous_runs(tmp_path):
@@ -36,16 +35,18 @@ def test_failed_run_leaves_nothing(tmp_path):
 
 def test_demo_baselines_tables_and_report(tmp_path, capsys):
     out = tmp_path / "demo"
-    main(["demo", "--out", str(out), "--scenes", "1", "--frames", "40", "--workers", "1",
-          "--trackers", "kf,state-head"])
+    results = pinned.run_demo(out)
     printed = capsys.readouterr().out
     assert "Table I" in printed and "Table II" in printed
     assert "kf" in printed and "state-head" in printed
-    for name in ("kf", "state-head"):
-        result = json.loads((out / "eval" / f"{name}.json").read_text())
+    pins = pinned.load_pins()["demo"]
+    assert pins["args"] == list(pinned.DEMO_ARGS)
+    for name, result in results.items():
         assert result["level"] == 2 and "vehicle" in result["classes"]
-        # A working tracker on the strong profile lands far from both 0 and 1 (the paper: 0.565).
-        assert 0.2 < result["classes"]["vehicle"]["mota"] < 0.9
+        # deterministic: the pinned figures of `python -m tests.pinned` (a band let bugs through)
+        moved = pinned.differences(pinned.figures_of(result), pins["trackers"][name])
+        assert not moved, f"{name}: " + "; ".join(moved)
+        assert f"{100 * result['classes']['vehicle']['mota']:.1f}" in printed  # Table I shows it
     report = (out / "report" / "report.md").read_text()
     assert "Setup" in report and "bev_kf.png" in report
     assert (out / "report" / "bev_state-head.png").stat().st_size > 10_000

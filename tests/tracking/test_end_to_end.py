@@ -8,6 +8,7 @@ import warnings
 import pytest
 
 from sttrack.cli import main
+from tests import pinned
 
 
 def _simulate(root, scenes, frames, seed):
@@ -30,16 +31,23 @@ def _run(data, tmp_path, tracker):
 
 
 def test_small_simulated_split(tmp_path):
-    data = _simulate(tmp_path / "sim", scenes=1, frames=40, seed=7)
-    kf, kf_stats = _run(data, tmp_path, "kf")
-    sh, _ = _run(data, tmp_path, "state-head")
-    assert kf_stats["frames"] == 40
-    veh = kf["classes"]["vehicle"]
-    assert veh["num_objects_gt"] > 100
-    assert veh["mota"] > 0.3 and veh["mismatch"] < 0.02
-    # same association and life cycle: identical MOTA; only the reported motion differs
-    assert sh["classes"]["vehicle"]["mota"] == pytest.approx(veh["mota"])
-    assert sh["classes"]["vehicle"]["motp_s"] != veh["motp_s"]
+    # The same seeded run as `python -m tests.pinned` pins: the figures are deterministic, so they
+    # are compared exactly (a band such as MOTA > 0.3 let a broken filter through).
+    kf, kf_stats = pinned.run_cli_split(tmp_path, "kf")
+    sh, sh_stats = pinned.run_cli_split(tmp_path, "state-head")
+    assert kf_stats["frames"] == sh_stats["frames"] == pinned.E2E_SPLIT["frames"]
+    assert 0 < kf_stats["step_ms_p50"] <= kf_stats["step_ms_p99"]
+    pins = pinned.load_pins()["end_to_end"]
+    assert pins["split"] == pinned.E2E_SPLIT
+    for name, result in (("kf", kf), ("state-head", sh)):
+        moved = pinned.differences(pinned.figures_of(result), pins["trackers"][name])
+        assert not moved, f"{name}: " + "; ".join(moved)
+    # same association and life cycle: identical MOTA and counts; only the reported motion differs
+    for cls, veh in kf["classes"].items():
+        other = sh["classes"][cls]
+        for key in ("num_objects_gt", "mota", "fp", "miss", "mismatch", "motp"):
+            assert other[key] == veh[key], (cls, key)
+        assert other["motp_s"]["velocity"] != veh["motp_s"]["velocity"]
 
 
 @pytest.mark.slow

@@ -48,13 +48,13 @@ def main() -> None:
             write_table(root / name / "bench.parquet", TableKind.TRACKS, "bench", table)
             roots[name] = root / name
         t0 = time.perf_counter()
-        write_views(folder.root, roots, root / "out", formats=["html"])
+        write_views(folder.root, roots, root / "html", formats=["html"])
         t_html = time.perf_counter() - t0
         t0 = time.perf_counter()
-        write_views(folder.root, roots, root / "out", formats=["mcap"])
+        write_views(folder.root, roots, root / "mcap", formats=["mcap"])
         t_mcap = time.perf_counter() - t0
-        page = root / "out" / "bench.html"
-        mcap = root / "out" / "bench.mcap"
+        page = root / "html" / "bench.html"
+        mcap = root / "mcap" / "bench.mcap"
         ready = per_frame = boxes = float("nan")
         if chromium.available():
             report = chromium.run_test_hook_real_time(page, ["bench"])

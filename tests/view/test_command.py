@@ -53,7 +53,7 @@ def test_format_and_unlabelled_data(sim_run, tmp_path):
                                   "frame range past the end", "empty frame range",
                                   "frame range empty for one segment", "malformed frame range",
                                   "missing tracks folder", "repeated tracker name",
-                                  "unknown format"])
+                                  "unknown format", "output folder not empty"])
 def test_bad_input_is_one_line_and_writes_nothing(sim_run, tmp_path, capsys, case):
     tracks = tmp_path / "kf"
     shutil.copytree(sim_run["kf"], tracks)
@@ -85,8 +85,15 @@ def test_bad_input_is_one_line_and_writes_nothing(sim_run, tmp_path, capsys, cas
     elif case == "repeated tracker name":
         err = fail(capsys, [*base, "--tracks", f"kf={tracks}"])
         assert "--tracks" in err and "'kf'" in err
-    else:
+    elif case == "unknown format":
         err = fail(capsys, [*base, "--format", "html,png"])
         assert "--format" in err and "png" in err
+    else:
+        (tmp_path / "out").mkdir()
+        (tmp_path / "out" / "mine.txt").write_text("keep")
+        err = fail(capsys, base)
+        assert "not empty" in err and "out" in err
+        assert [p.name for p in (tmp_path / "out").iterdir()] == ["mine.txt"]
+        return
     out = tmp_path / "out"
     assert not out.exists() or not any(out.iterdir())

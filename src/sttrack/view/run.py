@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sttrack.commands._common import fresh_output_dir
 from sttrack.data.io import BoxTable, DatasetFolder, read_poses, read_table, umask_mode
 from sttrack.data.schema import TableKind
 from sttrack.errors import InputError
@@ -100,7 +101,7 @@ def write_views(data_dir: str | Path, tracks: Mapping[str, str | Path], out: str
     Args:
         data_dir: the dataset folder.
         tracks: per tracker name (shown in the replay), its tracks folder.
-        out: output folder (created; files of the same names are replaced).
+        out: output folder, absent or empty (created).
         segments: the segments to replay (default: every segment of the dataset folder).
         frames: ``(start, stop)`` frame indices, Python slice semantics, for every segment.
         formats: which of ``"html"``, ``"mcap"`` to write.
@@ -115,8 +116,8 @@ def write_views(data_dir: str | Path, tracks: Mapping[str, str | Path], out: str
 
     Raises:
         InputError: before anything is written, for a tracks folder with segments the dataset
-            lacks, an unknown segment or a frame range empty for a segment; for a malformed
-            table, before that segment's files.
+            lacks, an unknown segment, a frame range empty for a segment or a non-empty output
+            folder; for a malformed table, before that segment's files.
     """
     folder = DatasetFolder(data_dir)
     names = folder.segment_names()
@@ -140,9 +141,7 @@ def write_views(data_dir: str | Path, tracks: Mapping[str, str | Path], out: str
         frame_ts[s] = ts
     if cutoffs is None and folder.has_labels and roots:
         cutoffs = best_cutoffs(folder.root, roots, level=level, workers=workers, config=config)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError("output exists and is not a folder", path=out)
+    out = fresh_output_dir(out)  # absent or empty: old and new replays are never mixed
     written = []
     # One segment at a time (thousands may be asked for); a malformed table stops the run
     # before that segment's files, the earlier ones being complete.

@@ -2,17 +2,22 @@
 py-motmetrics (MOTA of one class at one cutoff, centre-distance matrices), whole process each.
 
     .venv/bin/python benchmarks/bench_eval.py [--segments 12] [--frames 200] [--objects 100]
-        [--workers 1] [--work DIR] [--skip-motmetrics]
+        [--workers 1] [--work DIR] [--skip-motmetrics] [--compare-src OLD/src]
 
 Synthetic data (no simulator): per segment ``objects`` gts visible at a time on average
 (vehicles, pedestrians, cyclists moving at constant velocity), one noisy track box per visible
 gt with probability 0.9 and occasional id switches, plus clutter false positives, so ~100 gt and
 ~100 track boxes per frame.
+
+``--compare-src`` also times another source tree of the package (e.g. the ``src`` of
+``git archive <commit> src | tar -x -C /tmp/old``), interleaved with the others, for a
+before/after measurement under the same load.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import subprocess
 import sys
@@ -126,14 +131,16 @@ def generate(root: Path, segments: int, frames: int, objects: int, seed: int = 0
         write_table(root / "tracks" / f"{name}.parquet", TableKind.TRACKS, name, tracks)
 
 
-def timed(cmd: list[str], repeat: int = 1) -> tuple[float, float, str]:
+def timed(cmd: list[str], repeat: int = 1, pythonpath: str | None = None
+          ) -> tuple[float, float, str]:
     """Best wall and CPU (user + sys of the child) seconds of ``repeat`` runs, and stdout."""
     best_wall = best_cpu = float("inf")
     out = ""
+    env = None if pythonpath is None else {**os.environ, "PYTHONPATH": pythonpath}
     for _ in range(repeat):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
         wall = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -150,6 +157,8 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--skip-motmetrics", action="store_true")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs each")
+    ap.add_argument("--compare-src", type=Path, default=None,
+                    help="also time the package found in this folder (put on PYTHONPATH)")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_eval_"))
     if not (work / "tracks").is_dir():
@@ -167,23 +176,37 @@ def main() -> None:
                "--tracks", str(work / "tracks"), "--no-progress", "--workers", str(args.workers),
                "--json", str(work / "metrics.json")]
     timed(sttrack)  # warm the numba cache (compiled once per installation)
+    other_src = str(args.compare_src.resolve()) if args.compare_src else None
+    other_cmd = sttrack[:-1] + [str(work / "metrics_compare.json")]
+    if other_src:
+        timed(other_cmd, pythonpath=other_src)
     motmetrics = [sys.executable, "-c", MOTMETRICS_SCRIPT, str(work / "data"), str(work / "tracks")]
-    ours = theirs = (0.0, 0.0)
-    for _ in range(args.repeat):  # interleaved, so that both see the same machine load
+    ours = theirs = other = (0.0, 0.0)
+    for _ in range(args.repeat):  # interleaved, so that all see the same machine load
         w, c, out = timed(sttrack)
         ours = (min(ours[0], w) if ours[0] else w, min(ours[1], c) if ours[1] else c)
+        if other_src:
+            w, c, _ = timed(other_cmd, pythonpath=other_src)
+            other = (min(other[0], w) if other[0] else w, min(other[1], c) if other[1] else c)
         if not args.skip_motmetrics:
             w, c, mm_out = timed(motmetrics)
             theirs = (min(theirs[0], w) if theirs[0] else w, min(theirs[1], c) if theirs[1] else c)
     print("\n".join(out.splitlines()[:6]))
     print(f"sttrack eval (101 cutoffs, MOTA+S-MOTA+MOTP_S+IDF1+HOTA, 3 classes, "
           f"--workers {args.workers}): wall {ours[0]:.2f} s, cpu {ours[1]:.2f} s")
+    if other_src:
+        same = (work / "metrics.json").read_bytes() == (work / "metrics_compare.json").read_bytes()
+        print(f"sttrack eval from {other_src}: wall {other[0]:.2f} s, cpu {other[1]:.2f} s "
+              f"(metrics JSON {'identical' if same else 'DIFFERS'})")
     if not args.skip_motmetrics:
         print(mm_out.strip())
         print(f"py-motmetrics (1 cutoff, MOTA, vehicles only): wall {theirs[0]:.2f} s, "
               f"cpu {theirs[1]:.2f} s")
         print(f"ratio sttrack / motmetrics: wall {ours[0] / theirs[0]:.3f}, "
               f"cpu {ours[1] / theirs[1]:.3f}")
+        if other_src:
+            print(f"ratio {other_src} / motmetrics: wall {other[0] / theirs[0]:.3f}, "
+                  f"cpu {other[1] / theirs[1]:.3f}")
 
 
 if __name__ == "__main__":

@@ -129,3 +129,13 @@ def test_read_replay_rejects_other_files(tmp_path):
     other.write_text("<html></html>")
     with pytest.raises(ValueError, match="not an sttrack replay"):
         read_replay(other)
+
+
+def test_names_cannot_break_out_of_the_page(sim_run, tmp_path):
+    name = "kf</script><!--<script>"
+    write_views(sim_run["data"], {name: sim_run["kf"]}, tmp_path, segments=["seg-b"],
+                frames=(0, 2), formats=["html"], cutoffs={name: {}})
+    text = (tmp_path / "seg-b.html").read_text()
+    assert text.count("</script>") == 3 and "<!--" not in text
+    manifest, _ = read_replay(tmp_path / "seg-b.html")
+    assert manifest["layers"][-1]["label"] == name

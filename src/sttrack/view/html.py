@@ -158,8 +158,9 @@ def render_html(scene: Scene) -> str:
     """The complete replay page of a scene."""
     manifest, data = replay_payload(scene)
     template = resources.files("sttrack.view").joinpath("replay.html").read_text("utf-8")
-    # "</" cannot occur in base64; in the JSON it is escaped so no string can close the script.
-    text = json.dumps(manifest, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    # "<" cannot occur in base64; in the JSON it is escaped, so no id or name can end the
+    # script element or open a comment in it.
+    text = json.dumps(manifest, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
     title = f"sttrack replay: {scene.segment}".replace("&", "&amp;").replace("<", "&lt;")
     return (template.replace("__STTRACK_TITLE__", title)
             .replace("__STTRACK_MANIFEST__", text).replace("__STTRACK_DATA__", data))
@@ -175,7 +176,7 @@ def read_replay(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
     m, d = _MANIFEST_RE.search(text), _BLOB_RE.search(text)
     if m is None or d is None:
         raise ValueError(f"{path}: not an sttrack replay page")
-    manifest = json.loads(m.group(1).replace("<\\/", "</"))
+    manifest = json.loads(m.group(1))
     raw = zlib.decompress(base64.b64decode(d.group(1).strip()))
     arrays = {}
     for name, (dtype, offset, length) in manifest["arrays"].items():

@@ -80,3 +80,49 @@ def test_strip_training_state(tmp_path):
     assert "training" not in payload and payload["train_config"] == {"seed": 1}
     assert dst.stat().st_size < src.stat().st_size
     assert dst.stat().st_mode & 0o044  # readable by others, like any installed file
+
+
+def _with_frame(path, frame):
+    """Rewrites a saved checkpoint as if trained with another reference-frame convention."""
+    payload = torch.load(path, weights_only=True)
+    if frame is None:
+        del payload["reference_frame"]
+    else:
+        payload["reference_frame"] = frame
+    torch.save(payload, path)
+
+
+def test_checkpoint_records_the_frame_convention(tmp_path):
+    from sttrack.model.features import FRAME_CONVENTION
+
+    path = tmp_path / "ck.pt"
+    save_checkpoint(path, _model())
+    assert read_checkpoint(path)["reference_frame"] == FRAME_CONVENTION == "track-heading-v1"
+
+
+@pytest.mark.parametrize(("frame", "named"), [(None, "ego-axes"), ("ego-axes", "ego-axes"),
+                                              ("world-axes", "world-axes")],
+                         ids=["no field: the former ego-axes checkpoints", "ego axes",
+                              "unknown convention"])
+def test_other_frame_convention_is_refused(tmp_path, frame, named):
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, _model())
+    _with_frame(path, frame)
+    with pytest.raises(InputError) as exc:
+        load_model(path)
+    msg = str(exc.value)
+    assert "\n" not in msg and str(path) in msg
+    assert f"'{named}'" in msg and "'track-heading-v1'" in msg
+
+
+def test_cli_track_with_other_frame_convention(tmp_path, tiny_dataset, capsys):
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, STTModel(ModelConfig(d_model=16, heads=2, ff_dim=32, appearance_dim=4)))
+    _with_frame(path, None)
+    with pytest.raises(SystemExit) as exc:
+        main(["track", "--data", str(tiny_dataset), "--tracker", "stt", "--checkpoint", str(path),
+              "--out", str(tmp_path / "tracks")])
+    assert exc.value.code != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "old.pt" in err and "ego-axes" in err
+    assert not list(tmp_path.glob("tracks/*.parquet"))

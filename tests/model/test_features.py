@@ -103,3 +103,105 @@ def test_frame_free_columns_and_per_frame_completion():
         F.write_frame_features(out, rec, *f)
         np.testing.assert_array_equal(out, want)
     assert not np.array_equal(full[0], full[1])
+
+
+# -- the track's own reference frame (yaw invariance by construction) ------------------------
+
+
+def _rigid(rec, phi, shift):
+    """World records moved by the rigid motion (rotation phi about z, then translation)."""
+    c, s = np.cos(phi), np.sin(phi)
+    r = np.array([[c, -s], [s, c]])
+    out = rec.copy()
+    out[..., 0:2] = rec[..., 0:2] @ r.T + shift[:2]
+    out[..., 2] = rec[..., 2] + shift[2]
+    out[..., 6] = np.mod(rec[..., 6] + phi + np.pi, 2 * np.pi) - np.pi
+    out[..., 7:9] = rec[..., 7:9] @ r.T
+    out[..., 9:11] = rec[..., 9:11] @ r.T
+    return out, r
+
+
+def _histories(rng, b=64, t=6):
+    """(B, T) histories mixing every branch of the rule: detector course, displacement course
+    (no detector velocity), none (static, no velocity), single detections, 180-degree flips."""
+    rec = _records(b * t, rng).reshape(b, t, -1)
+    velocity = rng.normal(size=(b, 2)) * rng.choice([0.1, 5.0], (b, 1))
+    rec[..., 0:2] = rec[:, :1, 0:2] - velocity[:, None, :] * 0.1 * np.arange(t)[None, :, None]
+    rec[..., 7:9] = velocity[:, None, :] + rng.normal(size=(b, t, 2)) * 0.1
+    rec[::3, :, 7:11] = np.nan  # detections without velocity
+    valid = np.arange(t)[None, :] < rng.integers(1, t + 1, b)[:, None]
+    valid[::5] = np.arange(t) == 0  # tracks of one detection
+    return rec, valid
+
+
+@pytest.mark.parametrize(("phi", "shift"), [(0.0, [500.0, -300.0, 4.0]), (0.61, [0.0, 0.0, 0.0]),
+                                            (-2.09, [37.0, 12.0, -1.0]), (np.pi, [1.0, 2.0, 0.0])],
+                         ids=["translation", "rotation 35 deg", "rotation -120 deg and shift",
+                              "rotation 180 deg"])
+def test_features_and_states_are_equivariant_under_rigid_motions(phi, shift):
+    rng = np.random.default_rng(5)
+    rec, valid = _histories(rng)
+    ctx = _records(64 * 4, rng).reshape(64, 4, -1)
+    app = rng.normal(size=(64, 6, 3)).astype(np.float32)
+    moved, r = _rigid(rec, phi, np.asarray(shift))
+    moved_ctx, _ = _rigid(ctx, phi, np.asarray(shift))
+    yaw = F.reference_yaw(rec, valid)
+    yaw_moved = F.reference_yaw(moved, valid)
+    # the frame turns with the world: its yaw gains phi (mod 2 pi), no more
+    np.testing.assert_allclose(np.angle(np.exp(1j * (yaw_moved - yaw - phi))), 0.0, atol=1e-9)
+    origin, origin_moved = rec[:, :1, :3], moved[:, :1, :3]
+    for a, b in ((rec, moved), (ctx, moved_ctx)):
+        dt = rng.normal(size=a.shape[:2])
+        want = F.detection_features(a, app[:, : a.shape[1]], dt, origin, yaw[:, None])
+        got = F.detection_features(b, app[:, : b.shape[1]], dt, origin_moved, yaw_moved[:, None])
+        np.testing.assert_allclose(got, want, atol=1e-5)
+    # a state the model outputs in the frame maps to the moved world state
+    state_ref = rng.normal(size=(64, 6))
+    world = F.states_to_world(state_ref, origin[:, 0], yaw)
+    world_moved = F.states_to_world(state_ref, origin_moved[:, 0], yaw_moved)
+    np.testing.assert_allclose(world_moved[:, 0:2], world[:, 0:2] @ r.T + np.asarray(shift)[:2],
+                               atol=1e-8)
+    np.testing.assert_allclose(world_moved[:, 2:4], world[:, 2:4] @ r.T, atol=1e-9)
+    np.testing.assert_allclose(world_moved[:, 4:6], world[:, 4:6] @ r.T, atol=1e-9)
+
+
+def _one(heading, speed=(np.nan, np.nan), positions=((0.0, 0.0),)):
+    """A history of detections at ``positions`` (most recent first) with ``heading``."""
+    t = len(positions)
+    boxes = np.zeros((t, 7))
+    boxes[:, 0:2] = positions
+    boxes[:, 3:6] = (4.0, 2.0, 1.5)
+    boxes[:, 6] = heading
+    rec = F.world_records(boxes, np.tile(speed, (t, 1)), np.full((t, 2), np.nan), np.ones(t),
+                          np.ones(t))
+    return rec[None], np.ones((1, t), bool)
+
+
+@pytest.mark.parametrize(
+    ("heading", "speed", "positions", "want"),
+    [(0.4, (np.nan, np.nan), ((0.0, 0.0),), 0.4),
+     (0.4 - np.pi, (np.cos(0.4) * 8, np.sin(0.4) * 8), ((0.0, 0.0),), 0.4),
+     (0.4, (np.cos(0.4) * 8, np.sin(0.4) * 8), ((0.0, 0.0),), 0.4),
+     (0.4 - np.pi, (0.05, 0.1), ((0.0, 0.0),), 0.4 - np.pi),
+     (2.0, (np.nan, np.nan), ((np.cos(2.0 + np.pi) * 3, np.sin(2.0 + np.pi) * 3), (0.0, 0.0)),
+      2.0 - np.pi),
+     (2.0, (np.nan, np.nan), ((0.3, 0.2), (0.0, 0.0)), 2.0),
+     (2.0, (np.cos(2.0) * 3, np.sin(2.0) * 3),
+      ((np.cos(2.0 + np.pi) * 3, np.sin(2.0 + np.pi) * 3), (0.0, 0.0)), 2.0)],
+    ids=["one detection, no velocity: its heading", "flipped heading, moving: turned back",
+         "heading along the velocity", "static (0.11 m/s): the heading as measured",
+         "no velocity: the displacement gives the course", "no velocity, moved < 1 m: heading",
+         "the detector's velocity wins over the displacement"])
+def test_reference_yaw_rule(heading, speed, positions, want):
+    rec, valid = _one(heading, speed, positions)
+    got = F.reference_yaw(rec, valid)[0]
+    assert np.angle(np.exp(1j * (got - want))) == pytest.approx(0.0, abs=1e-12)
+    assert -np.pi <= got < np.pi
+
+
+def test_reference_yaw_ignores_padding():
+    rec, valid = _one(1.0, (np.nan, np.nan), ((0.0, 0.0), (0.2, 0.0)))
+    padded = np.concatenate([rec, np.zeros_like(rec)], axis=1)
+    padded[0, 2:, 0:2] = [[-50.0, 40.0], [30.0, 30.0]]  # far away, but padding
+    mask = np.array([[True, True, False, False]])
+    assert F.reference_yaw(padded, mask)[0] == pytest.approx(F.reference_yaw(rec, valid)[0])

@@ -78,9 +78,18 @@ def test_empty_frame_then_recovery(ckpt):
         before = tracker.step(_frame(seg, i))
     ids_before = set(before.object_ids)
     empty = tracker.step(_frame(seg, 5, BoxTable.empty(TableKind.DETECTIONS, feature_dim=4)))
-    assert len(tracker.life) >= 3  # tracks coast through the empty frame
+    assert len(ids_before) == 3 and len(tracker.life) == 3  # tracks coast through the frame
     assert set(empty.object_ids) <= ids_before
-    assert (tracker.life.misses >= 1).all()
+    assert (tracker.life.misses == 1).all()
+    # the detections come back: every track takes its object's again, under its old id
+    for i in (6, 7):
+        after = tracker.step(_frame(seg, i))
+        assert set(after.object_ids) == ids_before, i
+        assert len(tracker.life) == 3 and (tracker.life.misses == 0).all(), i
+    lab = seg.labels.take(seg.labels.timestamps_micros == seg.timestamps_micros[7])
+    d = np.hypot(after.boxes[:, None, 0] - lab.boxes[None, :, 0],
+                 after.boxes[:, None, 1] - lab.boxes[None, :, 1])
+    assert (d.min(axis=1) < 1.0).all()  # on their objects, not coasting off them
 
 
 def test_hundreds_of_detections(ckpt):
@@ -309,7 +318,7 @@ def _padded_probabilities(tracker, rec, app, types, usable, t_now):
     nearest = np.argsort(np.where(ok, dist[active], np.inf), axis=1, kind="stable")[:, :k]
     valid = np.take_along_axis(ok, nearest, axis=1)
     feats = detection_features(rec[nearest], app[nearest], np.full(nearest.shape, dt),
-                               tracker.origin[active, None, :], tracker.yaw_ref)
+                               tracker.origin[active, None, :], tracker.yaw_ref[active, None])
     feats[~valid] = 0.0
     with torch.inference_mode():
         logits, _ = tracker.model.interact(tracker.query[active], torch.from_numpy(feats),
@@ -489,3 +498,78 @@ def test_motion_smoothing_averages_the_written_motion(ckpt):
                 np.testing.assert_allclose(tracker.motion[j], expect, atol=1e-9)
         prev, prev_ids = tracker.motion.copy(), list(ids)
     assert len(out) > 0 and np.isfinite(out.speed).all() and np.isfinite(out.accel).all()
+
+
+# -- invariance to the ego's yaw (DESIGN §7) ----------------------------------------------------
+
+
+def _metrics(segments, tracker_name, checkpoint=None):
+    """Per class: MOTA, S-MOTA, FP, miss, mismatch (exact counts) and MOTP_S velocity /
+    acceleration / position of one tracker over in-memory segments."""
+    import warnings
+
+    from sttrack.metrics.evaluate import evaluate
+
+    tracker = build_tracker(tracker_name, None, checkpoint)
+    tracks = {s.name: track_segment(tracker, s)[0] for s in segments}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = evaluate({s.name: s.labels for s in segments}, tracks).to_json()
+    counts, motp = {}, {}
+    for cls, v in result["classes"].items():
+        counts[cls] = (v["num_objects_gt"], v["mota"], v["s_mota"], v["fp"], v["miss"],
+                       v["mismatch"])
+        motp[cls] = [v["motp_s"][k]["all"] for k in ("position", "velocity", "acceleration")]
+    return counts, motp
+
+
+@pytest.fixture(scope="module")
+def rotation_split(tmp_path_factory):
+    """A small simulated split (2 scenes x 60 frames) and the plain split's metrics."""
+    from sttrack.data.simulate import simulate_dataset
+
+    root = tmp_path_factory.mktemp("yaw") / "data"
+    simulate_dataset(root, scenes=2, frames=60, seed=1999, detector="strong", workers=1)
+    folder = DatasetFolder(root)
+    segments = [folder.read_segment(n) for n in folder.segment_names()]
+    return segments, {name: _metrics(segments, name) for name in ("kf", "stt")}
+
+
+@needs_shipped
+@pytest.mark.parametrize(("how", "degrees"),
+                         [("vehicle", 35.0), ("vehicle", -120.0), ("vehicle", 90.0),
+                          ("world", 60.0)],
+                         ids=["ego frame +35 deg", "ego frame -120 deg", "ego frame +90 deg",
+                              "world turned 60 deg"])
+def test_metrics_do_not_depend_on_the_ego_yaw(rotation_split, how, degrees):
+    """Rotating the vehicle frame (the world unchanged), or the world, moves no metric.
+
+    The Kalman filter, exactly invariant, is the yardstick: its counts must not move at all.
+    STT's reference frame comes from each track's own detections, so its decisions are the same
+    too; only float rounding of the rotated inputs could move them (it does not on this split).
+    The world-rotation case is what a frame from the world's axes would fail.
+    """
+    from sttrack import perturbations
+
+    segments, plain = rotation_split
+    turn = (perturbations.rotate_vehicle_frame if how == "vehicle"
+            else perturbations.rotate_world)
+    rotated = [turn(s, np.radians(degrees)) for s in segments]
+    # the copy is really turned: boxes moved in the vehicle frame (or the poses), world unchanged
+    s, r = segments[0], rotated[0]
+    if how == "vehicle":
+        assert np.abs(r.detections.boxes[:, :2] - s.detections.boxes[:, :2]).max() > 10.0
+        frame = np.searchsorted(s.timestamps_micros, s.labels.timestamps_micros)
+        centre = np.c_[s.labels.boxes[:, :3], np.ones(len(frame))]
+        centre_r = np.c_[r.labels.boxes[:, :3], np.ones(len(frame))]
+        np.testing.assert_allclose(np.einsum("nij,nj->ni", r.world_from_vehicle[frame], centre_r),
+                                   np.einsum("nij,nj->ni", s.world_from_vehicle[frame], centre),
+                                   atol=1e-9)
+    else:
+        assert np.abs(r.world_from_vehicle[:, :2, 3] - s.world_from_vehicle[:, :2, 3]).max() > 10
+    for name in ("kf", "stt"):
+        counts, motp = _metrics(rotated, name)
+        assert counts == plain[name][0], name
+        for cls, values in motp.items():
+            np.testing.assert_allclose(values, plain[name][1][cls], atol=1e-6, err_msg=cls)
+    assert plain["stt"][0]["vehicle"][0] > 500 and plain["stt"][0]["pedestrian"][0] > 500

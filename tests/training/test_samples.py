@@ -241,3 +241,50 @@ def test_false_positive_chains_become_false_tracks():
 def test_gates_must_be_positive(change):
     with pytest.raises(ValueError, match="must be > 0"):
         SampleConfig(**change)
+
+
+# -- the track's own reference frame: samples do not depend on the ego's yaw -------------------
+
+
+def _batch(segment, drop_motion=None):
+    samples = build_samples(segment, SampleConfig(track_length=4, context_size=6))
+    idx = np.arange(len(samples))
+    return samples, make_batch(samples, idx, drop_motion=drop_motion)
+
+
+@pytest.mark.parametrize("degrees", [35.0, -120.0], ids=["+35 deg", "-120 deg"])
+def test_samples_do_not_depend_on_the_ego_yaw(degrees):
+    from sttrack.perturbations import rotate_vehicle_frame
+
+    seg = labelled_segment("yaw", frames=15, objects=6, seed=41)
+    samples, want = _batch(seg)
+    rotated, got = _batch(rotate_vehicle_frame(seg, np.radians(degrees)))
+    assert len(samples) > 50
+    np.testing.assert_array_equal(rotated.hist, samples.hist)  # the same samples
+    np.testing.assert_array_equal(rotated.ctx, samples.ctx)
+    for key in ("hist_features", "ctx_features", "target_t", "target_prev"):
+        np.testing.assert_allclose(got[key], want[key], atol=2e-5, err_msg=key)
+
+
+def test_dropped_motion_samples_use_the_frame_inference_builds_without_motion():
+    """Training's motion dropout and a detector without velocity give the same features."""
+    import dataclasses
+
+    from sttrack.perturbations import without_detector_motion
+
+    seg = labelled_segment("drop", frames=15, objects=6, seed=42)
+    boxes = seg.detections.boxes.copy()
+    boxes[:, 6] = np.mod(boxes[:, 6] + 2 * np.pi, 2 * np.pi) - np.pi  # every heading flipped
+    seg = dataclasses.replace(seg, detections=dataclasses.replace(seg.detections, boxes=boxes))
+    n = len(build_samples(seg, SampleConfig(track_length=4, context_size=6)))
+    _, dropped = _batch(seg, drop_motion=np.ones(n, bool))
+    _, absent = _batch(without_detector_motion(seg))
+    for key in ("hist_features", "ctx_features", "target_t", "target_prev"):
+        np.testing.assert_allclose(dropped[key], absent[key], atol=1e-6, err_msg=key)
+    # with the detector's velocity, young tracks' frames are turned back along their course;
+    # without it they keep the flipped heading (one detection: no displacement yet)
+    _, kept = _batch(seg)
+    differs = ~np.isclose(kept["target_t"][:, 2], dropped["target_t"][:, 2], atol=1e-3)
+    assert 0 < differs.sum() < n
+    np.testing.assert_allclose(kept["target_t"][differs, 2:], -dropped["target_t"][differs, 2:],
+                               atol=1e-4)  # the same state seen from a frame turned by 180 deg

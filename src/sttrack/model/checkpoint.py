@@ -3,9 +3,13 @@
 A checkpoint is a ``torch.save`` dict of plain types and tensors only, so it loads with
 ``torch.load(..., weights_only=True)`` (no arbitrary pickle code runs)::
 
-    {"format": "sttrack-stt", "version": 1,
+    {"format": "sttrack-stt", "version": 1, "reference_frame": "track-heading-v1",
      "model_config": JSON str, "train_config": JSON str (or ""),
      "model": state_dict, "training": {...} or absent}
+
+``reference_frame`` names the convention of the features and states the model was trained with
+(:data:`sttrack.model.features.FRAME_CONVENTION`); a checkpoint of another convention — one without
+the field was trained with ``"ego-axes"`` — is refused rather than run in a frame it never saw.
 
 ``training`` holds the optimizer and scheduler state, the step, and whatever the loop needs to
 resume exactly. Configs are JSON strings so that they survive the restricted unpickler unchanged.
@@ -22,10 +26,13 @@ from typing import Any
 import torch
 
 from sttrack.errors import InputError
+from sttrack.model.features import FRAME_CONVENTION
 from sttrack.model.modules import ModelConfig, STTModel
 
 FORMAT = "sttrack-stt"
 VERSION = 1
+LEGACY_FRAME_CONVENTION = "ego-axes"
+"""The convention of checkpoints written before the field existed (axes of the ego frame)."""
 
 
 def save_checkpoint(path: str | Path, model: STTModel, train_config: dict[str, Any] | None = None,
@@ -43,6 +50,7 @@ def save_checkpoint(path: str | Path, model: STTModel, train_config: dict[str, A
     payload: dict[str, Any] = {
         "format": FORMAT,
         "version": VERSION,
+        "reference_frame": FRAME_CONVENTION,
         "model_config": json.dumps(model.config.to_dict(), sort_keys=True),
         "train_config": json.dumps(train_config or {}, sort_keys=True),
         "model": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
@@ -69,7 +77,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         The payload dict, with ``model_config`` and ``train_config`` parsed into dicts.
 
     Raises:
-        InputError: missing, truncated, corrupt or not an STT checkpoint (one line).
+        InputError: missing, truncated, corrupt or not an STT checkpoint, or one trained with
+            another reference-frame convention (one line).
     """
     path = Path(path)
     if not path.is_file():
@@ -85,6 +94,11 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if payload.get("version") != VERSION:
         raise InputError(f"checkpoint version {payload.get('version')} is not supported "
                          f"(this sttrack reads version {VERSION})", path=path)
+    frame = payload.get("reference_frame", LEGACY_FRAME_CONVENTION)
+    if frame != FRAME_CONVENTION:
+        raise InputError(f"checkpoint was trained with reference frame convention {frame!r}, "
+                         f"this sttrack uses {FRAME_CONVENTION!r}; retrain it with sttrack train",
+                         path=path)
     try:
         payload["model_config"] = json.loads(payload["model_config"])
         payload["train_config"] = json.loads(payload.get("train_config") or "{}")

@@ -1,12 +1,15 @@
 """The one detection-feature function of STT, shared by training and inference (paper §III-B).
 
 Every detection a track sees — its history and its context detections at t — is described in the
-track's **reference frame**: the origin is the world position of the track's most recent
-associated detection and the axes are those of the ego vehicle frame at the query time ``tau``
-(the time the track query describes). With detections given in the world frame (through the poses)
-positions, headings and motion vectors of one track's whole history live in one consistent frame,
-and subtracting the origin makes the features invariant to translation: the model never sees where
-in the world, or where around the ego, a track is.
+track's **reference frame** (convention :data:`FRAME_CONVENTION`): the origin is the world position
+of the track's most recent associated detection, and the x axis is that detection's heading, turned
+by 180 degrees where it points against the track's course (:func:`reference_yaw`). With detections
+given in the world frame (through the poses), one track's whole history lives in one consistent
+frame, and the frame is a function of the track's own detections only: subtracting the origin makes
+the features invariant to translation, and taking the axes from the object makes them invariant
+to rotation — of the ego (its yaw never enters) and of the world (no map direction is special).
+The model never sees where in the world, where around the ego, or which way relative to the ego or
+the map a track is.
 
 For a detection the feature vector (``C = BASE_DIM + F`` columns, float32) holds:
 
@@ -41,6 +44,17 @@ from __future__ import annotations
 import numpy as np
 
 from sttrack.types import Float32Array, FloatArray
+
+FRAME_CONVENTION = "track-heading-v1"
+"""Name of the reference-frame convention; saved in checkpoints, which are refused if it differs.
+
+The former convention, ``"ego-axes"`` (axes of the ego frame at the query time), is what
+checkpoints without the field were trained with."""
+
+COURSE_MIN_SPEED_MPS = 0.5
+"""The detector's velocity gives the course (the frame's sign) at or above this speed."""
+COURSE_MIN_DISPLACEMENT_M = 1.0
+"""Without detector velocity, the history's displacement gives the course at or above this."""
 
 POS_SCALE_M = 10.0
 VEL_SCALE_MPS = 10.0
@@ -186,6 +200,45 @@ def write_frame_features(out: Float32Array, records: FloatArray, dt_s: FloatArra
     out[..., 8:10] = motion[..., 0:2] / VEL_SCALE_MPS
     out[..., 10:12] = motion[..., 2:4] / ACC_SCALE_MPS2
     out[..., COL_DT] = dt_s
+
+
+def reference_yaw(hist_records: FloatArray, hist_valid: np.ndarray) -> FloatArray:
+    """World yaw of each track's reference frame x axis, from the track's own detections.
+
+    The axis is the heading of the most recent detection (slot 0), which the detector measures
+    for one detection already (a new track has a frame) and which is defined for a static object.
+    Its sign follows the track's **course** where there is one: the axis is turned by 180 degrees
+    where it points against the course (a detector's 180-degree heading flip does not flip the
+    frame of a moving track). The course is the most recent detection's own velocity estimate if
+    it is at least :data:`COURSE_MIN_SPEED_MPS`, else the displacement from the oldest valid
+    history detection to the most recent one if it is at least :data:`COURSE_MIN_DISPLACEMENT_M`
+    (detections without velocity, e.g. WOD prediction files), else there is none and the heading
+    is used as measured (a static object's frame may flip with its detection; features and states
+    flip with it, consistently). Everything here is built from world-frame quantities of the track,
+    so rotating the world (or the ego) by phi adds phi to the result.
+
+    Args:
+        hist_records: (..., T, 13) world-frame records of the history, most recent first.
+        hist_valid: (..., T) bool; slot 0 must be valid.
+
+    Returns:
+        (...) reference yaw in [-pi, pi).
+    """
+    rec = np.asarray(hist_records, np.float64)
+    valid = np.asarray(hist_valid, bool)
+    heading = rec[..., 0, 6]
+    speed = rec[..., 0, 7:9]
+    detector_course = np.isfinite(speed).all(axis=-1) & (
+        np.hypot(speed[..., 0], speed[..., 1]) >= COURSE_MIN_SPEED_MPS)
+    last = valid.shape[-1] - 1 - np.argmax(valid[..., ::-1], axis=-1)  # oldest valid slot
+    oldest = np.take_along_axis(rec[..., 0:2], last[..., None, None], axis=-2)[..., 0, :]
+    shift = rec[..., 0, 0:2] - oldest
+    moved = np.hypot(shift[..., 0], shift[..., 1]) >= COURSE_MIN_DISPLACEMENT_M
+    course = np.where(detector_course[..., None], np.nan_to_num(speed), shift)
+    has_course = detector_course | moved
+    along = np.cos(heading) * course[..., 0] + np.sin(heading) * course[..., 1]
+    yaw = np.where(has_course & (along < 0.0), heading + np.pi, heading)
+    return np.asarray(np.mod(yaw + np.pi, 2.0 * np.pi) - np.pi)
 
 
 def drop_optional(features: Float32Array, drop_appearance: np.ndarray,

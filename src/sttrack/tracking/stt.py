@@ -7,7 +7,9 @@ Per frame t, batched over all M live tracks (no per-track Python loop):
    of that prediction, at most K nearest, are its context set.
 2. **TDI.** One batched call: every track's cached query cross-attends to its context detections
    (features from :func:`sttrack.model.features.detection_features`, in the track's reference
-   frame of the previous frame — exactly as in training) and gives association probabilities.
+   frame of the previous frame — its origin and axis from its own detections
+   (:func:`sttrack.model.features.reference_yaw`), exactly as in training: the ego's yaw never
+   enters) and gives association probabilities.
    The features' frame-free columns are computed once per detection and kept with the track
    histories; each frame writes only the reference-frame columns.
 3. **Assignment.** The probabilities fill an (M, N) matrix (zero outside the contexts); a
@@ -37,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 from importlib import resources
 from pathlib import Path
-from typing import cast
 
 import numba
 import numpy as np
@@ -45,12 +46,12 @@ import torch
 
 from sttrack.data.io import BoxTable, Frame
 from sttrack.errors import InputError
-from sttrack.geometry.transforms import pose_yaw
 from sttrack.model.checkpoint import load_model
 from sttrack.model.features import (
     WORLD_DIM,
     feature_dim,
     frame_free_features,
+    reference_yaw,
     states_to_world,
     world_records,
     write_frame_features,
@@ -60,7 +61,7 @@ from sttrack.tracking.association import assign_pairs
 from sttrack.tracking.base import check_frame_order, detections_in_world, tracks_table
 from sttrack.tracking.kalman import flip_towards
 from sttrack.tracking.lifecycle import Lifecycle, LifecycleConfig
-from sttrack.types import FloatArray, FrozenConfig, ObjectType
+from sttrack.types import FrozenConfig, ObjectType
 
 DEFAULT_CHECKPOINT = "stt_default.pt"
 SCORE_MODES = ("detection", "association")
@@ -307,7 +308,7 @@ class STTTracker:
         self.state_w = np.zeros((0, 6))
         self.origin = np.zeros((0, 3))
         self.query = torch.zeros(0, self.model.config.d_model)
-        self.yaw_ref = 0.0
+        self.yaw_ref = np.zeros(0)  # (M,) world yaw of each track's reference frame
         self.tau_s = 0.0
         self.first_micros: int | None = None
         self.last_micros: int | None = None
@@ -343,7 +344,7 @@ class STTTracker:
             return None
         feats = static[cols]
         write_frame_features(feats, rec[cols], np.full(len(cols), dt), self.origin[rows],
-                             cast(FloatArray, self.yaw_ref))
+                             self.yaw_ref[rows])
         with torch.inference_mode():
             logits = self.inference.association_logits(
                 self.query.index_select(0, torch.from_numpy(active)), torch.from_numpy(feats),
@@ -409,29 +410,31 @@ class STTTracker:
                      "motion"):
             setattr(self, name, getattr(self, name)[mask])
 
-    def _refresh_queries(self, t_now: float, yaw_ref: float) -> None:
+    def _refresh_queries(self, t_now: float) -> None:
         """DE + TF over every history with query time t; TSD -> states at t (world frame)."""
         m = len(self.life)
-        self.tau_s, self.yaw_ref = t_now, yaw_ref
+        self.tau_s = t_now
         if m == 0:
             self.state_w = np.zeros((0, 6))
             self.origin = np.zeros((0, 3))
+            self.yaw_ref = np.zeros(0)
             self.query = self.query[:0]
             return
         t_eff = int(self.hist_valid.sum(axis=1).max())
         valid = self.hist_valid[:, :t_eff]
         self.origin = self.hist_rec[:, 0, :3].copy()
+        self.yaw_ref = reference_yaw(self.hist_rec[:, :t_eff], valid)
         dt = np.where(valid, self.hist_time[:, :t_eff] - t_now, 0.0)
         feats = self.hist_static[:, :t_eff].copy()
         write_frame_features(feats, self.hist_rec[:, :t_eff], dt, self.origin[:, None, :],
-                             cast(FloatArray, yaw_ref))
+                             self.yaw_ref[:, None])
         feats[~valid] = 0.0
         with torch.inference_mode():
             q, state = self.inference(torch.from_numpy(feats), torch.from_numpy(valid),
                                       torch.from_numpy(dt.astype(np.float32)))
             state_ref = state.numpy().astype(np.float64)
         self.query = q
-        self.state_w = states_to_world(state_ref, self.origin, cast(FloatArray, yaw_ref))
+        self.state_w = states_to_world(state_ref, self.origin, self.yaw_ref)
         if self.config.new_track_zero_motion:
             new = self.life.hits == 1
             self.state_w[new, :2] = self.origin[new, :2]
@@ -550,7 +553,7 @@ class STTTracker:
             self.motion = np.concatenate([self.motion, np.full((b, 4), np.nan)])
 
         t_prev = self.tau_s  # every live track's position was written at the previous frame
-        self._refresh_queries(t_now, float(pose_yaw(frame.world_from_vehicle)))
+        self._refresh_queries(t_now)
         self._smooth_positions(t_now - t_prev)
         out = np.flatnonzero(self.life.output_mask())
         boxes = self._boxes(out)

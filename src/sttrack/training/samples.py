@@ -16,8 +16,10 @@
      (NaN where unknown, e.g. no box at t-1 or null speed).
 
    The query time is ``tau = t - 1``; the reference frame of the sample (see
-   :mod:`sttrack.model.features`) has its origin at the most recent history detection and the axes
-   of the ego frame at ``tau``.
+   :mod:`sttrack.model.features`) has its origin at the most recent history detection and its x
+   axis from that detection's heading and the track's course
+   (:func:`~sttrack.model.features.reference_yaw`, computed per batch from the history, exactly
+   as the tracker computes it): nothing of a sample depends on the ego's yaw.
 3. **Compact, cached, streaming.** A segment's samples are index arrays into its world-frame
    detection records (a few hundred bytes per sample), saved per segment as ``.npz`` in a cache
    folder keyed by the config and the input files; features are computed per batch
@@ -44,6 +46,7 @@ from sttrack.model.features import (
     WORLD_DIM,
     detection_features,
     drop_optional,
+    reference_yaw,
     states_to_reference,
     world_records,
 )
@@ -51,7 +54,7 @@ from sttrack.tracking.association import assign
 from sttrack.tracking.base import valid_detections
 from sttrack.types import FloatArray, FrozenConfig, ObjectType
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3  # 3: no ego yaw (the reference frame comes from the track)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,7 +117,6 @@ class SampleSet:
         ctx_label: (S, K) bool, the track's own detection.
         tau_s: (S,) query times (frame t-1), seconds from the segment start.
         t_s: (S,) times of frame t.
-        yaw_ref: (S,) world yaw of the ego frame at tau.
         target_t: (S, 6) world-frame gt state at t.
         target_prev: (S, 6) world-frame gt state at t-1 (NaN where unknown).
         types: (S,) int8 object type of the track.
@@ -128,7 +130,6 @@ class SampleSet:
     ctx_label: np.ndarray
     tau_s: FloatArray
     t_s: FloatArray
-    yaw_ref: FloatArray
     target_t: FloatArray
     target_prev: FloatArray
     types: np.ndarray
@@ -144,7 +145,7 @@ class SampleSet:
         return cls(np.zeros((0, WORLD_DIM)), np.zeros((0, appearance_dim), np.float32),
                    np.zeros(0), np.zeros((0, track_length), np.int64),
                    np.zeros((0, context_size), np.int64), np.zeros((0, context_size), bool),
-                   np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((0, 6)), np.zeros((0, 6)),
+                   np.zeros(0), np.zeros(0), np.zeros((0, 6)), np.zeros((0, 6)),
                    np.zeros(0, np.int8))
 
     @classmethod
@@ -251,7 +252,6 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     n_frames = len(ts)
     time_s = (ts - ts[0]) / 1e6 if n_frames else np.zeros(0)
     poses = segment.world_from_vehicle
-    ego_yaw = pose_yaw(poses)
     t_len, k = config.track_length, config.context_size
     appearance_dim = 0 if det.features is None else det.features.shape[1]
 
@@ -310,7 +310,7 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
     ctx_label = (ctx >= 0) & (ctx == own[:, None])
     target_t = gt_state[lab_t]
     types = labels.types[lab_t].astype(np.int8)
-    tau_s, t_s, yaw_ref = time_s[t - 1], time_s[t], ego_yaw[t - 1]
+    tau_s, t_s = time_s[t - 1], time_s[t]
 
     if config.false_tracks:
         matched = np.zeros(len(det), bool)
@@ -328,12 +328,11 @@ def build_samples(segment: Segment, config: SampleConfig) -> SampleSet:
             types = np.concatenate([types, det.types[f_hist[:, 0]].astype(np.int8)])
             tau_s = np.concatenate([tau_s, time_s[f_t - 1]])
             t_s = np.concatenate([t_s, time_s[f_t]])
-            yaw_ref = np.concatenate([yaw_ref, ego_yaw[f_t - 1]])
 
     return SampleSet(
         records=records, appearance=appearance, det_time_s=det_time,
         hist=hist, ctx=ctx, ctx_label=ctx_label,
-        tau_s=tau_s, t_s=t_s, yaw_ref=yaw_ref,
+        tau_s=tau_s, t_s=t_s,
         target_t=target_t, target_prev=target_prev, types=types,
     )
 
@@ -468,8 +467,14 @@ def make_batch(samples: SampleSet, index: np.ndarray, drop_appearance: np.ndarra
     hist = samples.hist[index]
     ctx = samples.ctx[index]
     tau = samples.tau_s[index]
-    yaw = samples.yaw_ref[index]
     origin = samples.records[hist[:, 0], :3]
+    hist_valid_rows = hist >= 0
+    hist_rec = samples.records[np.where(hist_valid_rows, hist, 0)]
+    if drop_motion is not None and np.any(drop_motion):
+        # the frame of a sample whose motion is dropped is the one inference would build from
+        # detections without velocity
+        hist_rec[drop_motion, :, 7:11] = np.nan
+    yaw = reference_yaw(hist_rec, hist_valid_rows)
 
     def features(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         valid = rows >= 0

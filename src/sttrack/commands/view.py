@@ -50,8 +50,10 @@ def parse_tracks_option(values: tuple[str, ...]) -> dict[str, Path]:
               help="Difficulty level of the events.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Processes for the evaluation that finds each tracker's best cutoffs.")
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Progress bar on stderr.")
 def view(data_dir: Path, tracks: tuple[str, ...], segments: tuple[str, ...], frames: str | None,
-         out: Path, formats: str, level: str, workers: int) -> None:
+         out: Path, formats: str, level: str, workers: int, progress: bool) -> None:
     """Write a self-contained HTML replay and an MCAP file (Foxglove) per segment."""
     from sttrack.view.run import write_views
     from sttrack.view.scene import parse_frame_range
@@ -60,7 +62,7 @@ def view(data_dir: Path, tracks: tuple[str, ...], segments: tuple[str, ...], fra
     written = write_views(data_dir, parse_tracks_option(tracks), out,
                           segments=list(segments) or None, frames=parse_frame_range(frames),
                           formats=[f.strip() for f in formats.split(",") if f.strip()],
-                          level=int(level), workers=workers)
+                          level=int(level), workers=workers, progress=progress)
     for path in written:
         click.echo(str(path))
     click.echo(f"wrote {len(written)} file(s) to {out} ({time.perf_counter() - start:.1f} s)",

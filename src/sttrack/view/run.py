@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from sttrack.commands._common import fresh_output_dir
 from sttrack.data.io import BoxTable, DatasetFolder, read_poses, read_table, umask_mode
@@ -95,7 +96,7 @@ def write_views(data_dir: str | Path, tracks: Mapping[str, str | Path], out: str
                 frames: tuple[int | None, int | None] = (None, None),
                 formats: Sequence[str] = FORMATS, level: int = 2, workers: int = 1,
                 cutoffs: Mapping[str, Mapping[str, float]] | None = None,
-                config: EvalConfig | None = None) -> list[Path]:
+                config: EvalConfig | None = None, progress: bool = False) -> list[Path]:
     """Writes ``OUT/<segment>.html`` and ``OUT/<segment>.mcap`` for segments of a dataset folder.
 
     Args:
@@ -110,6 +111,7 @@ def write_views(data_dir: str | Path, tracks: Mapping[str, str | Path], out: str
         cutoffs: per tracker, per class key, the score cutoffs of the events (default: MOTA's best
             over each whole tracks folder, as ``sttrack eval`` reports them).
         config: evaluation thresholds.
+        progress: a progress bar over the segments on stderr.
 
     Returns:
         The written files, in segment order.
@@ -145,7 +147,7 @@ def write_views(data_dir: str | Path, tracks: Mapping[str, str | Path], out: str
     written = []
     # One segment at a time (thousands may be asked for); a malformed table stops the run
     # before that segment's files, the earlier ones being complete.
-    for s in chosen:
+    for s in tqdm(chosen, desc="view", unit="seg", disable=not progress):
         segment = folder.read_segment(s)
         tables = {n: _read_tracks(r, s, frame_ts[s]) for n, r in roots.items()}
         scene = build_scene(segment, tables, frames=frames, cutoffs=cutoffs, level=level,

@@ -261,7 +261,7 @@ def test_cli_flags_override_the_config_file(tmp_path, capsys):
     assert "train-weak --scenes 4 --frames 200 --seed 1000 --detector weak" in script
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("workers", [1, 2], ids=["1 worker", "2 workers"])
 def test_sigterm_removes_the_staging_folder(tmp_path, workers):
     import signal
     import time
@@ -277,6 +277,40 @@ def test_sigterm_removes_the_staging_folder(tmp_path, workers):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err.strip().splitlines()[-1] == "sttrack: aborted"
     assert not list(tmp_path.glob(".o.*")) and not (tmp_path / "o").exists()
+
+
+_UNREGISTERED_WORKER = """
+import os, signal, sys, time
+from sttrack.commands.experiment import _abort
+signal.signal(signal.SIGTERM, _abort)
+pid = os.fork()  # a worker multiprocessing does not know of (yet): it holds stderr open
+if pid == 0:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # and would not even stop on SIGTERM
+    time.sleep(120)
+    os._exit(0)
+print(pid, flush=True)
+time.sleep(120)
+"""
+
+
+def test_sigterm_kills_workers_multiprocessing_has_not_registered():
+    """The [2 workers] case above hung now and then: a pool worker forked just before the signal
+    was not in ``multiprocessing.active_children()``, outlived the run and kept stderr open."""
+    import contextlib
+    import os
+    import signal
+
+    proc = subprocess.Popen([sys.executable, "-c", _UNREGISTERED_WORKER],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    child = int(proc.stdout.readline())
+    try:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)  # EOF on stderr: no process holds it any more
+        assert proc.returncode == 130 and err.strip().splitlines()[-1] == "sttrack: aborted"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child, signal.SIGKILL)
+        proc.kill()
 
 
 def test_cli_rejects_evaluation_seed_outside_range(tmp_path):
@@ -397,3 +431,112 @@ def test_same_settings_give_the_same_tables_and_results(tiny_run, tmp_path):
     for path in sorted((tiny_run / "eval").glob("*.json")):
         if not path.name.endswith(".stats.json"):
             assert (again / "eval" / path.name).read_bytes() == path.read_bytes(), path.name
+
+
+# ---------------------------------------------------------------------------------------------
+# The robustness experiment
+
+
+ROBUSTNESS_RUNS = ["kf", "stt", "kf-yaw+35", "stt-yaw+35", "kf-yaw-120", "stt-yaw-120",
+                   "kf-noapp", "stt-noapp", "kf-nomotion", "stt-nomotion", "kf-drop10",
+                   "stt-drop10", "kf-weak", "stt-weak"]
+
+
+def test_plan_of_the_robustness_experiment():
+    p = plan(["robustness"], ExperimentConfig())
+    assert [r.label for r in p.runs] == ROBUSTNESS_RUNS
+    assert [(s.key, s.source, s.variant) for s in p.splits] == [
+        ("val-strong", "", ""), ("val-weak", "", ""),
+        ("val-strong-yaw+35", "val-strong", "yaw+35"),
+        ("val-strong-yaw-120", "val-strong", "yaw-120"),
+        ("val-strong-noapp", "val-strong", "noapp"),
+        ("val-strong-nomotion", "val-strong", "nomotion"),
+        ("val-strong-drop10", "val-strong", "drop10")]
+    assert p.trainings == ()
+    assert {r.split for r in p.runs} == {s.key for s in p.splits}
+    assert all(r.training is None for r in p.runs)
+    # "all" is the paper's tables; robustness with them shares their kf, stt and kf-weak runs
+    assert "robustness" not in plan(["all"], ExperimentConfig()).tables
+    both = plan(["all", "robustness"], ExperimentConfig(checkpoint="ablation"))
+    labels = [r.label for r in both.runs]
+    assert len(labels) == len(set(labels)) and set(ROBUSTNESS_RUNS) <= set(labels)
+    assert {r.training for r in both.runs if r.tracker == "stt" and r.label in ROBUSTNESS_RUNS} \
+        == {"stt-t10"}
+    other = plan(["robustness"], ExperimentConfig(robustness_yaw_deg=(90.0,),
+                                                  robustness_drop_percent=25.0))
+    assert [r.label for r in other.runs][2:4] == ["kf-yaw+90", "stt-yaw+90"]
+    assert "val-strong-drop25" in [s.key for s in other.splits]
+
+
+@pytest.mark.parametrize("changes", [{"robustness_yaw_deg": (0.0,)},
+                                     {"robustness_drop_percent": 100.0},
+                                     {"robustness_drop_percent": 0.0}],
+                         ids=["no rotation", "every frame dropped", "no frame dropped"])
+def test_robustness_settings_are_checked(changes):
+    with pytest.raises(ValueError, match="robustness"):
+        ExperimentConfig(**changes)
+
+
+@pytest.fixture(scope="module")
+def robustness_run(tmp_path_factory):
+    from sttrack.tracking.stt import packaged_checkpoint_path
+
+    if not packaged_checkpoint_path().is_file():
+        pytest.skip("no shipped checkpoint")
+    out = tmp_path_factory.mktemp("robustness") / "out"
+    assert main(["experiment", "robustness", "--out", str(out), "--val-scenes", "1",
+                 "--val-frames", "40", "--workers", "1", "--seed", "12"]) is None
+    return out
+
+
+def test_robustness_run_end_to_end(robustness_run):
+    out = robustness_run
+    info = json.loads((out / "results.json").read_text())
+    assert list(info["results"]) == ROBUSTNESS_RUNS
+    for label, result in info["results"].items():
+        assert json.loads((out / "eval" / f"{label}.json").read_text()) == result
+    table = (out / "robustness.md").read_text().splitlines()
+    assert table[0].startswith("| Condition | Tracker | Vehicle MOTA↑ | Vehicle S-MOTA↑ |")
+    assert len(table) == 2 + len(ROBUSTNESS_RUNS)
+    titles = [line.split("|")[1].strip() for line in table[2::2]]
+    assert titles == ["plain (strong detector)", "ego yaw +35°", "ego yaw -120°",
+                      "no appearance features", "no detector motion", "10 % of frames dropped",
+                      "weak detector"]
+    # a cell is the run's number: the STT row of the -120 degree block, pedestrian MOTP_acc
+    row = table[7].split("|")
+    assert row[2].strip() in ("STT", "**STT**")
+    acc = info["results"]["stt-yaw-120"]["classes"]["pedestrian"]["motp_s"]["acceleration"]["all"]
+    assert row[10].strip().strip("*") == f"{acc:.3f}"
+    # the KF is exactly invariant to the ego's yaw, and STT's frame makes it so too
+    for tracker in ("kf", "stt"):
+        for angle in ("+35", "-120"):
+            rotated = info["results"][f"{tracker}-yaw{angle}"]["classes"]
+            for cls, plain in info["results"][tracker]["classes"].items():
+                for key in ("mota", "s_mota", "fp", "miss", "mismatch"):
+                    assert rotated[cls][key] == plain[key], (tracker, angle, cls, key)
+    checks = {c["name"]: c["holds"] for c in info["checks"]}
+    assert checks["vehicle, ego yaw +35°: KF MOTA and S-MOTA unchanged"] is True
+    assert checks["pedestrian, ego yaw -120°: STT MOTA and S-MOTA within 1.5 points of the "
+                  "plain split"] is True
+    report = (out / "report.md").read_text()
+    assert "## Robustness: STT vs KF" in report and "ego yaw -120°: STT S-MOTA >= KF + 5" in report
+
+
+def test_robustness_run_derived_splits_change_one_thing(robustness_run):
+    data = robustness_run / "data"
+    plain = DatasetFolder(data / "val-strong")
+    name = plain.segment_names()[0]
+    seg = plain.read_segment(name)
+    noapp = DatasetFolder(data / "val-strong-noapp").read_segment(name)
+    assert np.isnan(noapp.detections.features).all() and not np.isnan(seg.detections.features).all()
+    np.testing.assert_array_equal(noapp.detections.boxes, seg.detections.boxes)
+    nomotion = DatasetFolder(data / "val-strong-nomotion").read_segment(name)
+    assert np.isnan(nomotion.detections.speed).all()
+    np.testing.assert_array_equal(nomotion.labels.speed, seg.labels.speed)
+    drop = DatasetFolder(data / "val-strong-drop10").read_segment(name)
+    assert len(drop.timestamps_micros) == 36 and drop.timestamps_micros[0] == seg.timestamps_micros[0]
+    yaw = DatasetFolder(data / "val-strong-yaw+35").read_segment(name)
+    assert not np.allclose(yaw.detections.boxes[:, :2], seg.detections.boxes[:, :2])
+    assert DatasetFolder(data / "val-weak").segment_names() == [name]  # the same world, weak
+    commands = (robustness_run / "commands.sh").read_text()
+    assert commands.count("derive_split(") == 5

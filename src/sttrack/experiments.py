@@ -10,6 +10,13 @@ splits, trainings and runs they need, so ``all`` simulates, trains and tracks ea
 
 - Table I (association) and Table II (MOTP_S): ``kf``, ``state-head`` and ``stt`` (the shipped
   checkpoint, or ``--checkpoint``) on the strong validation split.
+- Robustness (``robustness``, ours, not the paper's): ``kf`` and ``stt`` (the Tables I/II
+  checkpoint) on the strong validation split, on copies of it with one thing changed
+  (:mod:`sttrack.perturbations`: the ego frame turned by each of ``robustness_yaw_deg``, no
+  appearance features, no detector motion, ``robustness_drop_percent`` % of the frames dropped),
+  and on the weak validation split; MOTA / S-MOTA / MOTP_vel / MOTP_acc per class
+  (:func:`robustness_table`) and the issue-12 yaw checks (:func:`robustness_checks`). The copies
+  are derived splits (``OUT/data/val-strong-<variant>``), not new simulations.
 - Table III (ablations), every STT checkpoint trained with the same budget
   (``train_steps`` x ``train_batch``) so that the rows compare settings, not budgets:
   joint optimisation N / Y at T = 10; track length T = 3, 5, 10, 20 (joint); KF and STT on the
@@ -57,7 +64,13 @@ from sttrack.errors import InputError
 from sttrack.types import FrozenConfig
 
 TABLES: tuple[str, ...] = ("table1", "table2", "table3")
-"""Experiment names accepted by :func:`run_experiment` (``all`` expands to these)."""
+"""The paper's tables; ``all`` expands to these."""
+EXPERIMENTS: tuple[str, ...] = (*TABLES, "robustness")
+"""Experiment names accepted by :func:`run_experiment` (``robustness`` only by name: it is
+ours, not the paper's, and as long as Tables I and II together)."""
+ROBUSTNESS_CLASSES: tuple[str, ...] = ("vehicle", "pedestrian")
+ROBUSTNESS_TITLE = ("Robustness: STT vs KF on changed inputs (LEVEL_2; MOTA, S-MOTA %; MOTP_vel "
+                    "m/s, MOTP_acc m/s², all speeds)")
 
 PROFILES: tuple[str, ...] = ("strong", "weak")
 DETECTOR_TITLES = {"strong": "strong (SWFormer-like)", "weak": "weak (pillar-like)"}
@@ -125,6 +138,8 @@ class ExperimentConfig(FrozenConfig):
         train_threads: torch threads of each training (1: a second OpenMP thread on a shared
             2-core machine made training 25x slower when another process took a core).
         keep_cache: keep the training sample caches (``OUT/cache``, large) after training.
+        robustness_yaw_deg: ego-yaw rotations of the robustness experiment (degrees).
+        robustness_drop_percent: share of frames dropped in its dropped-frames copy (%).
     """
 
     val_scenes: int = 50
@@ -143,6 +158,8 @@ class ExperimentConfig(FrozenConfig):
     workers: int = 2
     train_threads: int = 1
     keep_cache: bool = False
+    robustness_yaw_deg: tuple[float, ...] = (35.0, -120.0)
+    robustness_drop_percent: float = 10.0
 
     def __post_init__(self) -> None:
         lo, hi = VAL_SEED_RANGE
@@ -162,6 +179,11 @@ class ExperimentConfig(FrozenConfig):
             raise ValueError("warmup_fraction must be in [0, 1)")
         if self.level not in (1, 2):
             raise ValueError("level must be 1 or 2")
+        if not all(math.isfinite(a) and -360.0 < a < 360.0 and a != 0.0
+                   for a in self.robustness_yaw_deg):
+            raise ValueError("robustness_yaw_deg values must be non-zero, in (-360, 360)")
+        if not 0.0 < self.robustness_drop_percent < 100.0:
+            raise ValueError("robustness_drop_percent must be in (0, 100)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,6 +196,8 @@ class SplitSpec:
         frames: frames per segment.
         seed: simulation seed.
         detector: detector profile.
+        source: for a derived split, the key of the split it is copied from ("": simulated).
+        variant: for a derived split, the :func:`sttrack.perturbations.variant` applied.
     """
 
     key: str
@@ -181,6 +205,8 @@ class SplitSpec:
     frames: int
     seed: int
     detector: str
+    source: str = ""
+    variant: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,17 +240,58 @@ class RunSpec:
         tracker: registered tracker name.
         detector: profile of the validation split.
         training: key of the ablation checkpoint (stt only; None: the Tables I/II checkpoint).
+        variant: the derived copy of the validation split it runs on ("": the split itself).
     """
 
     label: str
     tracker: str
     detector: str = "strong"
     training: str | None = None
+    variant: str = ""
 
     @property
     def split(self) -> str:
         """Key of the validation split."""
-        return f"val-{self.detector}"
+        return f"val-{self.detector}" + (f"-{self.variant}" if self.variant else "")
+
+
+@dataclasses.dataclass(frozen=True)
+class Condition:
+    """One block of the robustness table: a validation split as the trackers see it.
+
+    Attributes:
+        key: short name (``plain``, ``yaw+35``, ``noapp``, ``nomotion``, ``drop10``, ``weak``).
+        title: the row title.
+        detector: detector profile of the split.
+        variant: the derived copy ("": the simulated split itself).
+    """
+
+    key: str
+    title: str
+    detector: str
+    variant: str
+
+    def label(self, tracker: str) -> str:
+        """Run label of a tracker under this condition: ``<tracker>-<key>``.
+
+        The plain runs are Table I's (``kf``, ``stt``) and the weak KF run is Table III's
+        (``kf-weak``), so ``robustness`` with other tables runs each of them once.
+        """
+        if self.key == "plain":
+            return tracker
+        return f"{tracker}-{self.key}"
+
+
+def robustness_conditions(config: ExperimentConfig) -> tuple[Condition, ...]:
+    """The robustness experiment's conditions, in table order."""
+    yaws = tuple(Condition(f"yaw{a:+g}", f"ego yaw {a:+g}°", "strong", f"yaw{a:+g}")
+                 for a in config.robustness_yaw_deg)
+    pct = f"{config.robustness_drop_percent:g}"
+    return (Condition("plain", "plain (strong detector)", "strong", ""), *yaws,
+            Condition("noapp", "no appearance features", "strong", "noapp"),
+            Condition("nomotion", "no detector motion", "strong", "nomotion"),
+            Condition(f"drop{pct}", f"{pct} % of frames dropped", "strong", f"drop{pct}"),
+            Condition("weak", "weak detector", "weak", ""))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,14 +379,15 @@ def expand_tables(names: Sequence[str]) -> tuple[str, ...]:
     for name in names:
         if name == "all":
             wanted.update(TABLES)
-        elif name in TABLES:
+        elif name in EXPERIMENTS:
             wanted.add(name)
         else:
-            raise InputError(f"unknown experiment {name!r}; choose from {', '.join(TABLES)} "
-                             "or all")
+            raise InputError(f"unknown experiment {name!r}; choose from "
+                             f"{', '.join(EXPERIMENTS)} or all")
     if not wanted:
-        raise InputError("no experiment given; choose from table1, table2, table3 or all")
-    return tuple(t for t in TABLES if t in wanted)
+        raise InputError("no experiment given; choose from table1, table2, table3, robustness "
+                         "or all")
+    return tuple(t for t in EXPERIMENTS if t in wanted)
 
 
 def plan(tables: Sequence[str], config: ExperimentConfig) -> Plan:
@@ -348,10 +416,24 @@ def plan(tables: Sequence[str], config: ExperimentConfig) -> Plan:
                 runs.setdefault(row.run, RunSpec(row.run, "stt", row.detector, row.run))
             else:
                 runs.setdefault(row.run, RunSpec(row.run, row.tracker, row.detector))
+    if "robustness" in tables:
+        stt_training = None
+        if config.checkpoint == "ablation":
+            stt_training = training_key(10, True, "strong")
+            trainings[stt_training] = TrainingSpec(stt_training, 10, True, "strong")
+        for cond in robustness_conditions(config):
+            for tracker in ("kf", "stt"):
+                label = cond.label(tracker)
+                runs.setdefault(label, RunSpec(label, tracker, cond.detector,
+                                               stt_training if tracker == "stt" else None,
+                                               cond.variant))
     profiles_val = [p for p in PROFILES if any(r.detector == p for r in runs.values())]
     profiles_train = [p for p in PROFILES if any(t.detector == p for t in trainings.values())]
     splits = [SplitSpec(f"val-{p}", config.val_scenes, config.val_frames, config.val_seed, p)
               for p in profiles_val]
+    variants = dict.fromkeys((r.detector, r.variant) for r in runs.values() if r.variant)
+    splits += [SplitSpec(f"val-{d}-{v}", config.val_scenes, config.val_frames, config.val_seed,
+                         d, source=f"val-{d}", variant=v) for d, v in variants]
     splits += [SplitSpec(f"train-{p}", config.train_scenes, config.train_frames,
                          config.train_seed, p) for p in profiles_train]
     # Trainings in a fixed order: T ascending, joint before no-joint, strong before weak.
@@ -446,6 +528,104 @@ def table_iii(results: Mapping[str, Mapping[str, Any]], fmt: str = "markdown",
     groups = [(f" {c.capitalize()} (%) ", 2) for c in CLASSES_III]
     return str(render_table(groups, headers, cells, best, "markdown" if md else "text",
                        n_label_columns=4))
+
+
+ROBUSTNESS_METRICS: tuple[tuple[str, tuple[str, ...], bool, int], ...] = (
+    ("MOTA↑", ("mota",), True, 1), ("S-MOTA↑", ("s_mota",), True, 1),
+    ("MOTP_vel↓", ("motp_s", "velocity", "all"), False, 3),
+    ("MOTP_acc↓", ("motp_s", "acceleration", "all"), False, 3))
+"""Columns of the robustness table per class: header, result keys, higher is better, decimals
+(MOTA, S-MOTA in %; MOTP_S in m/s and m/s²)."""
+
+
+def robustness_table(results: Mapping[str, Mapping[str, Any]], conditions: Sequence[Condition],
+                     fmt: str = "markdown") -> str:
+    """STT vs KF under each condition: MOTA, S-MOTA (%), MOTP_vel, MOTP_acc (all) per class.
+
+    Args:
+        results: run label -> eval JSON dict; runs that are missing show ``-``.
+        conditions: the table's blocks (:func:`robustness_conditions`).
+        fmt: ``"markdown"`` or ``"text"``.
+
+    Returns:
+        The table, newline-terminated; the better tracker of each block is marked per column.
+    """
+    from sttrack.report.tables import best_rows, fmt_number, metric_value, render_table, round_shown
+
+    md = fmt == "markdown"
+    keys = [(cls, m) for cls in ROBUSTNESS_CLASSES for m in ROBUSTNESS_METRICS]
+    headers = ["Condition", "Tracker"] + [(f"{cls.capitalize()} " if md else "") + m[0]
+                                          for cls, m in keys]
+    cells: list[list[str]] = []
+    best: list[set[int]] = [set() for _ in headers]
+    for cond in conditions:
+        rows: list[int] = []
+        values: list[list[float | None]] = []
+        for tracker in ("kf", "stt"):
+            run = cond.label(tracker)
+            result = results.get(run)
+            vals: list[float | None] = []
+            for cls, (_, path, _, _) in keys:
+                v = None if result is None else metric_value(result, run, cls, *path)
+                vals.append(None if v is None else (100.0 * v if len(path) == 1 else v))
+            line = [cond.title if tracker == "kf" else "", "KF" if tracker == "kf" else "STT"]
+            line += [fmt_number(v, m[3]) for v, (_, m) in zip(vals, keys, strict=True)]
+            rows.append(len(cells))
+            cells.append(line)
+            values.append(vals)
+        for j, (_, m) in enumerate(keys):
+            col = [round_shown(v[j], m[3]) for v in values]
+            best[2 + j] |= {rows[i] for i in best_rows(col, higher_is_better=m[2])}
+    groups = [(f" {c.capitalize()} ", len(ROBUSTNESS_METRICS)) for c in ROBUSTNESS_CLASSES]
+    return str(render_table(groups, headers, cells, best, "markdown" if md else "text",
+                            n_label_columns=2))
+
+
+YAW_TOLERANCE_POINTS = 1.5
+"""Issue 12: every STT MOTA and S-MOTA of a yaw-rotated copy within this of the plain split."""
+YAW_MIN_SMOTA_GAIN_POINTS = 5.0
+"""Issue 12: STT's S-MOTA on a yaw-rotated copy at least this above the KF's."""
+
+
+def robustness_checks(results: Mapping[str, Mapping[str, Any]],
+                      conditions: Sequence[Condition]) -> list[Check]:
+    """Issue 12's yaw targets on the robustness runs, per class and rotation.
+
+    Args:
+        results: run label -> eval JSON dict.
+        conditions: the robustness conditions (those with a ``yaw`` variant are checked).
+
+    Returns:
+        Per rotated copy and class: the KF's MOTA and S-MOTA unchanged (it is exactly
+        invariant), STT's within :data:`YAW_TOLERANCE_POINTS` of the plain split, and STT's
+        S-MOTA >= KF's + :data:`YAW_MIN_SMOTA_GAIN_POINTS`.
+    """
+    checks: list[Check] = []
+    for cond in conditions:
+        if not cond.variant.startswith("yaw"):
+            continue
+        kf, stt = cond.label("kf"), cond.label("stt")
+        for cls in ROBUSTNESS_CLASSES:
+            checks.append(_check(
+                f"{cls}, {cond.title}: KF MOTA and S-MOTA unchanged",
+                [_pct(results, kf, cls, "mota"), _pct(results, "kf", cls, "mota"),
+                 _pct(results, kf, cls, "s_mota"), _pct(results, "kf", cls, "s_mota")],
+                lambda a, b, c, d: a == b and c == d,
+                lambda a, b, c, d: f"MOTA {a:.2f} vs {b:.2f}, S-MOTA {c:.2f} vs {d:.2f}"))
+            checks.append(_check(
+                f"{cls}, {cond.title}: STT MOTA and S-MOTA within "
+                f"{YAW_TOLERANCE_POINTS:g} points of the plain split",
+                [_pct(results, stt, cls, "mota"), _pct(results, "stt", cls, "mota"),
+                 _pct(results, stt, cls, "s_mota"), _pct(results, "stt", cls, "s_mota")],
+                lambda a, b, c, d: (abs(a - b) <= YAW_TOLERANCE_POINTS
+                                    and abs(c - d) <= YAW_TOLERANCE_POINTS),
+                lambda a, b, c, d: f"MOTA {a:.1f} vs {b:.1f}, S-MOTA {c:.1f} vs {d:.1f}"))
+            checks.append(_check(
+                f"{cls}, {cond.title}: STT S-MOTA >= KF + {YAW_MIN_SMOTA_GAIN_POINTS:g}",
+                [_pct(results, stt, cls, "s_mota"), _pct(results, kf, cls, "s_mota")],
+                lambda a, b: a >= b + YAW_MIN_SMOTA_GAIN_POINTS,
+                lambda a, b: f"{a:.1f} vs {b:.1f} ({a - b:+.1f})"))
+    return checks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -663,6 +843,12 @@ def commands_script(p: Plan, config: ExperimentConfig, out: Path,
         lines.append("# The run itself: " + " ".join(q(a) for a in argv))
     w = config.workers
     for s in p.splits:
+        if s.source:
+            args = ", ".join(json.dumps(v) for v in (str(out / "data" / s.source),
+                                                     str(out / "data" / s.key), s.variant))
+            call = f"from sttrack.perturbations import derive_split; derive_split({args})"
+            lines.append(f"python -c {q(call)}")
+            continue
         lines.append(f"sttrack simulate --out {q(str(out / 'data' / s.key))} --scenes {s.scenes} "
                      f"--frames {s.frames} --seed {s.seed} --detector {s.detector}")
     for t in p.trainings:
@@ -717,6 +903,7 @@ def run_experiment(tables: Sequence[str], out: str | Path, config: ExperimentCon
     """
     from sttrack.commands._common import write_json_atomic
     from sttrack.data.simulate import simulate_dataset
+    from sttrack.perturbations import derive_split
     from sttrack.pipeline import staged_output, track_and_evaluate
     from sttrack.report.tables import table_i, table_ii
     from sttrack.training.loop import train
@@ -743,9 +930,14 @@ def run_experiment(tables: Sequence[str], out: str | Path, config: ExperimentCon
                 + to_toml(reference.to_dict()))
 
         for s in p.splits:
+            t0 = time.perf_counter()
+            if s.source:
+                _log(progress, f"deriving {s.key}: {s.source} with {s.variant}")
+                derive_split(tmp / "data" / s.source, tmp / "data" / s.key, s.variant)
+                seconds[f"derive {s.key}"] = time.perf_counter() - t0
+                continue
             _log(progress, f"simulating {s.key}: {s.scenes} segments x {s.frames} frames, seed "
                            f"{s.seed}, {s.detector} detector")
-            t0 = time.perf_counter()
             simulate_dataset(tmp / "data" / s.key, scenes=s.scenes, frames=s.frames, seed=s.seed,
                              detector=s.detector, workers=config.workers, progress=progress)
             seconds[f"simulate {s.key}"] = time.perf_counter() - t0
@@ -802,10 +994,16 @@ def run_experiment(tables: Sequence[str], out: str | Path, config: ExperimentCon
         if "table3" in p.tables:
             rendered["table3"] = table_iii(results, paper=True)
             text["table3"] = table_iii(results, fmt="text")
+        conditions = robustness_conditions(config)
+        if "robustness" in p.tables:
+            rendered["robustness"] = robustness_table(results, conditions)
+            text["robustness"] = robustness_table(results, conditions, fmt="text")
         for name in rendered:
             (tmp / f"{name}.md").write_text(rendered[name])
             (tmp / f"{name}.txt").write_text(text[name])
         checks = trend_checks(results)
+        if "robustness" in p.tables:
+            checks += robustness_checks(results, conditions)
         seconds["total"] = time.perf_counter() - started
         (tmp / "commands.sh").write_text(commands_script(p, config, out, argv))
         write_json_atomic(tmp / "results.json", {
@@ -826,7 +1024,8 @@ def _report(p: Plan, config: ExperimentConfig, tables: Mapping[str, str], checks
     titles = {"table1": "Table I: association (LEVEL_2, %)",
               "table2": "Table II: state accuracy MOTP_S (m/s, m/s²; |MOTP| = large-error count)",
               "table3": "Table III: ablations (LEVEL_2, %; the paper's WOD numbers in "
-                        "parentheses)"}
+                        "parentheses)",
+              "robustness": ROBUSTNESS_TITLE}
     parts = ["# sttrack experiment: " + ", ".join(p.tables), ""]
     if argv:
         parts += ["Command: `" + " ".join(shlex.quote(a) for a in argv) + "`", ""]

@@ -7,6 +7,9 @@ flags given on the command line.
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
+import os
 import signal
 import sys
 from pathlib import Path
@@ -14,9 +17,47 @@ from typing import Any
 
 import click
 
-from sttrack.experiments import ExperimentConfig
+from sttrack.experiments import ROBUSTNESS_TITLE, ExperimentConfig
 
 _DEFAULTS = ExperimentConfig()
+
+
+def _child_pids() -> list[int]:
+    """Every live child process of this one (Linux ``/proc``; elsewhere the registered ones).
+
+    ``multiprocessing.active_children()`` alone misses a worker whose ``fork()`` has returned but
+    which is not registered yet — the window a SIGTERM can land in while a pool starts.
+    """
+    me = os.getpid()
+    proc = Path("/proc")
+    if not (proc / str(me) / "stat").exists():
+        return [c.pid for c in multiprocessing.active_children() if c.pid is not None]
+    pids = []
+    for stat in proc.glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue  # the process ended while we looked
+        if int(fields[1]) == me:
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+def _abort(signum: int, frame: object) -> None:
+    """SIGTERM: kill every worker process (registered or not), then the pipeline's abort.
+
+    An orphaned worker (forked by a pool but not yet registered when the signal came) waited
+    forever on its task queue and kept stderr open, so a caller waiting for the run to end hung.
+    SIGKILL cannot be ignored or delayed by a busy worker; the killed children stay zombies until
+    this process exits, so their ids are not reused by the signals sent after.
+    """
+    from sttrack.pipeline import abort_on_sigterm
+
+    if multiprocessing.parent_process() is None:
+        for pid in _child_pids():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+    abort_on_sigterm(signum, frame)
 
 
 def _d(name: str) -> str:
@@ -24,7 +65,8 @@ def _d(name: str) -> str:
 
 
 @click.command("experiment", context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("tables", nargs=-1, required=True, metavar="table1|table2|table3|all...")
+@click.argument("tables", nargs=-1, required=True,
+                metavar="table1|table2|table3|robustness|all...")
 @click.option("--out", required=True, type=click.Path(path_type=Path), metavar="DIR",
               help="Run folder (absent or empty; an earlier experiment run is replaced only "
                    "with --replace).")
@@ -68,10 +110,13 @@ def _d(name: str) -> str:
               help="Print the equivalent stage-by-stage commands and exit without running.")
 def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, replace: bool,
                dry_run: bool, **flags: Any) -> None:
-    """Reproduce the paper's Tables I, II and III on the simulated benchmark.
+    """Reproduce the paper's Tables I, II and III (and our robustness table) on the simulator.
 
     TABLES: table1 (association), table2 (MOTP_S), table3 (ablations: joint optimisation,
-    track length 3/5/10/20, strong vs weak detector), or all.
+    track length 3/5/10/20, strong vs weak detector), or all (these three); robustness (STT vs
+    KF on the validation split, yaw-rotated copies of it, without appearance features, without
+    detector motion, with frames dropped, and on the weak detector; angles and share of dropped
+    frames from --config: robustness_yaw_deg, robustness_drop_percent).
 
     Simulates seeded validation and training splits, trains one STT checkpoint per ablation
     (all with the same --train-steps budget), tracks and evaluates every run, and writes the
@@ -96,10 +141,9 @@ def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, rep
     if dry_run:
         click.echo(commands_script(plan(tables, config), config, out), nl=False)
         return
-    # SIGTERM (a job scheduler's stop): the staging folder is removed, exit status 130.
-    from sttrack.pipeline import abort_on_sigterm
-
-    previous = signal.signal(signal.SIGTERM, abort_on_sigterm)
+    # SIGTERM (a job scheduler's stop): workers are killed, the staging folder is removed, exit
+    # status 130.
+    previous = signal.signal(signal.SIGTERM, _abort)
     try:
         result = run_experiment(tables, out, config, replace_previous_run=replace,
                                 argv=["sttrack", "experiment", *sys.argv[2:]]
@@ -108,7 +152,8 @@ def experiment(tables: tuple[str, ...], out: Path, config_path: Path | None, rep
         signal.signal(signal.SIGTERM, previous)
     for name, title in (("table1", "Table I: association (LEVEL_2, %)"),
                         ("table2", "Table II: state accuracy (MOTP_S)"),
-                        ("table3", "Table III: ablations (LEVEL_2, %)")):
+                        ("table3", "Table III: ablations (LEVEL_2, %)"),
+                        ("robustness", ROBUSTNESS_TITLE)):
         if name in result.tables:
             click.echo(title)
             click.echo((out / f"{name}.txt").read_text())

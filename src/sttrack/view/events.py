@@ -16,6 +16,10 @@ can-match flags, same difficulty levels) and with its solver
 The preds of a class are those with score ≥ the cutoff, the first row of each id per frame kept
 (duplicates are resolved after the cutoff, as Waymo does). The replay's totals are tested to equal
 the evaluator's counts at that cutoff, so the two cannot drift apart silently.
+
+The per-frame loop is Python over the matched pairs (one cutoff, once per viewed segment): 1-2 s
+for 200 frames of ~100 objects and tracks, small next to writing the replay, so it is not
+compiled.
 """
 
 from __future__ import annotations

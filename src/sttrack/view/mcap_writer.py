@@ -17,6 +17,7 @@ Each update first deletes every entity of its topic, so a frame shows exactly it
 
 from __future__ import annotations
 
+import colorsys
 import math
 import os
 import re
@@ -90,8 +91,6 @@ def rotation_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
 
 def id_color(index: int, alpha: float = 0.6) -> Color:
     """A stable colour per id index (golden-angle hues, as the HTML replay)."""
-    import colorsys
-
     r, g, b = colorsys.hls_to_rgb(((index * 137.508) % 360) / 360, 0.58, 0.75)
     return Color(r=r, g=g, b=b, a=alpha)
 

@@ -18,8 +18,8 @@ The preds of a class are those with score ≥ the cutoff, the first row of each 
 the evaluator's counts at that cutoff, so the two cannot drift apart silently.
 
 The per-frame loop is Python over the matched pairs (one cutoff, once per viewed segment): 1-2 s
-for 200 frames of ~100 objects and tracks, small next to writing the replay, so it is not
-compiled.
+per tracker for 200 frames of ~100 objects on the shared 2-core machine, part of the seconds a
+replay takes to write and run once, so it is not compiled.
 """
 
 from __future__ import annotations

@@ -207,11 +207,11 @@ def test_labelled_motion_is_the_smoothed_derivative_of_the_labelled_boxes(pair):
     model = LabelModel()
     hv, ha = window_frames(model.speed_window_s, DT), window_frames(model.accel_window_s, DT)
     checked = ends = 0
-    for oid in np.unique(ids)[::3]:
+    for oid in np.unique(ids):
         rows = np.flatnonzero(ids == oid)
         rows = rows[np.argsort(frame[rows])]
         frames = frame[rows]
-        for k in range(0, len(rows), 4):
+        for k in range(0, len(rows), 5):
             rv, ra = _reference_motion(frames, xy[rows], frames[k], hv, ha)
             np.testing.assert_allclose(v[rows[k]], rv, atol=1e-8, err_msg=f"{oid} frame {frames[k]}")
             np.testing.assert_allclose(a[rows[k]], ra, atol=1e-6, err_msg=f"{oid} frame {frames[k]}")

@@ -172,17 +172,17 @@ def test_shipped_checkpoint_estimates_constant_velocity():
                  out.boxes[:, None, 1] - lab.boxes[None, :, 1])
     j = d.argmin(axis=1)
     assert len(out) >= 5
-    # This synthetic scene has objects moving in every direction relative to the ego, while the
-    # simulator's roads (the training data) run parallel or perpendicular to the ego's, and the
-    # model has learned that prior: its velocity directions are pulled toward the ego's axes
-    # (~13 degrees here; docs/stt.md). The bound is on that scene; the in-distribution accuracy
-    # is measured on simulated splits.
+    # This synthetic scene has objects moving in every direction relative to the ego. The
+    # ego-axes frame of the previous checkpoints had learned that the simulator's roads run along
+    # the ego's axes: its velocity directions were pulled toward them (median ~13 degrees here,
+    # docs/stt.md). In the track-heading frame the interim checkpoint is off by 2.4 degrees
+    # (speed error median 0.40 m/s); the bounds keep a margin for the retrain.
     gt, est = lab.speed[j], out.speed
-    assert np.median(np.linalg.norm(est - gt, axis=1)) < 1.5
+    assert np.median(np.linalg.norm(est - gt, axis=1)) < 0.6
     moving = np.linalg.norm(gt, axis=1) > 1.0
     angle = np.abs(np.angle(np.exp(1j * (np.arctan2(est[:, 1], est[:, 0])
                                          - np.arctan2(gt[:, 1], gt[:, 0])))))
-    assert moving.sum() >= 4 and np.degrees(np.median(angle[moving])) < 20.0
+    assert moving.sum() >= 4 and np.degrees(np.median(angle[moving])) < 5.0
 
 
 # -- association options (two stages, track score, birth suppression) -------------------------

@@ -29,6 +29,9 @@ SPLIT = {"scenes": 2, "frames": 100, "seed": 42, "detector": "strong"}
 """The pinned split: 2 x 100 frames of the strong profile, seed 42 (a validation seed)."""
 
 TRACKERS = ("kf", "state-head", "stt")
+PERTURBED = "kf-perturbed"
+"""The kf tracks of the split made hard for the evaluator (see :func:`perturbed_tracks`)."""
+PINNED_RUNS = (*TRACKERS, PERTURBED)
 CLASSES = ("vehicle", "pedestrian", "cyclist")
 
 ABS_TOL = 1e-9
@@ -63,6 +66,34 @@ def figures_of(result: dict[str, Any]) -> dict[str, dict[str, float]]:
     return out
 
 
+def perturbed_tracks(tracks: Any) -> Any:
+    """A tracks table with the evaluator's rare cases made common.
+
+    Scores are rounded to the cutoff grid (0.01 steps, float32), so many tracks sit exactly on a
+    cutoff (``score >= c``, not ``>``); in every other block of 5 frames the ids of each class
+    rotate among that frame's tracks, so ids switch between objects that are all present (the
+    mismatch and GT-eviction rules of the many-candidate matching).
+
+    Args:
+        tracks: a TRACKS-kind :class:`~sttrack.data.io.BoxTable`.
+
+    Returns:
+        The perturbed copy.
+    """
+    import dataclasses
+
+    import numpy as np
+
+    frame = np.unique(tracks.timestamps_micros, return_inverse=True)[1]
+    ids = np.asarray(tracks.object_ids, dtype=object).copy()
+    for f in np.unique(frame[(frame // 5) % 2 == 1]):
+        for t in np.unique(tracks.types[frame == f]):
+            rows = np.flatnonzero((frame == f) & (tracks.types == t))
+            ids[rows] = np.roll(ids[rows], 1)
+    scores = (np.round(tracks.scores.astype(np.float64) * 100) / 100).astype(np.float32)
+    return dataclasses.replace(tracks, object_ids=ids, scores=scores)
+
+
 def compute(work_dir: Path | None = None, checkpoint: Path | None = None,
             trackers: tuple[str, ...] = TRACKERS) -> dict[str, Any]:
     """Simulates the pinned split, tracks it with every tracker, evaluates it.
@@ -86,7 +117,23 @@ def compute(work_dir: Path | None = None, checkpoint: Path | None = None,
                      detector=SPLIT["detector"], workers=1, progress=False)
     runs = track_and_evaluate(data_dir, work_dir / "run", trackers, workers=1,
                               checkpoint=checkpoint, progress=False)
-    return {"split": dict(SPLIT), "trackers": {r.name: figures_of(r.result) for r in runs}}
+    figures = {r.name: figures_of(r.result) for r in runs}
+    if "kf" in trackers:
+        import warnings
+
+        from sttrack.data.io import read_tracks_folder, write_table
+        from sttrack.data.schema import TableKind
+        from sttrack.metrics import evaluate_folder
+
+        out = work_dir / "run" / "tracks" / PERTURBED
+        out.mkdir(parents=True)
+        for name, table in read_tracks_folder(work_dir / "run" / "tracks" / "kf").items():
+            write_table(out / f"{name}.parquet", TableKind.TRACKS, name, perturbed_tracks(table))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            figures[PERTURBED] = figures_of(
+                evaluate_folder(data_dir, out, level=2, workers=1, progress=False).to_json())
+    return {"split": dict(SPLIT), "trackers": figures}
 
 
 E2E_SPLIT = {"scenes": 1, "frames": 40, "seed": 7, "detector": "strong"}

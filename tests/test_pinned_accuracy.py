@@ -23,7 +23,7 @@ def test_split_is_the_pinned_one():
     assert pinned.load_pins()["split"] == pinned.SPLIT
 
 
-@pytest.mark.parametrize("tracker", pinned.TRACKERS)
+@pytest.mark.parametrize("tracker", pinned.PINNED_RUNS)
 def test_accuracy_is_pinned(computed, tracker):
     want = pinned.load_pins()["trackers"][tracker]
     got = computed["trackers"][tracker]
@@ -46,3 +46,23 @@ def test_accuracy_is_pinned(computed, tracker):
 def test_differences_reports_each_moved_figure(got, moved, monkeypatch):
     monkeypatch.setattr(pinned, "FIGURES", ("mota",))
     assert pinned.differences(got, {"vehicle": {"mota": 0.5}}) == moved
+
+
+def test_perturbed_tracks_switch_ids_and_sit_on_cutoffs():
+    import numpy as np
+
+    from sttrack.data.io import BoxTable
+    from sttrack.data.schema import TableKind
+
+    frames, per = 12, 3
+    ts = np.repeat(np.arange(frames) * 100_000, per + 1)
+    types = np.tile([1] * per + [2], frames).astype(np.int8)
+    ids = np.tile(["a", "b", "c", "p"], frames)
+    tracks = BoxTable.from_columns(TableKind.TRACKS, ts, np.zeros((len(ts), 7)), types,
+                                   object_ids=ids, scores=np.full(len(ts), 0.7349, np.float32))
+    out = pinned.perturbed_tracks(tracks)
+    assert out.scores.dtype == np.float32 and (out.scores == np.float32(0.73)).all()
+    got = out.object_ids.reshape(frames, per + 1)
+    for f in range(frames):
+        want = ["c", "a", "b", "p"] if (f // 5) % 2 else ["a", "b", "c", "p"]
+        assert got[f].tolist() == want, f  # rotated within a class, so unique per frame and class

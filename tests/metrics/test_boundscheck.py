@@ -19,6 +19,7 @@ def test_metric_tests_pass_with_bounds_checking(tmp_path):
         [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
          "tests/metrics/test_matching.py", "tests/metrics/test_parity.py",
          "tests/metrics/test_properties.py", "tests/metrics/test_evaluate.py",
+         "tests/metrics/test_class_ids.py", "tests/metrics/test_waymo_cases.py",
          "tests/geometry/test_iou.py"],
         cwd=root, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

@@ -268,9 +268,9 @@ def _synthetic_world(frames: int = 120):
 # deterministic values (re-pin only when the label model changes, naming why in the commit), and
 # inside issue 11's bands: 0.005-0.05 m/s and 0.01-0.10 m/s^2.
 PINNED = {
-    "turning cars": (0.026655786255203824, 0.049797326701913086),
-    "parked cars": (0.030977272000257808, 0.03423142889555187),
-    "pedestrian stopping and starting": (0.029163965220107453, 0.07340492451450525),
+    "turning cars": (0.034832779038160684, 0.05449258910414688),
+    "parked cars": (0.03266383660409739, 0.037284038217486305),
+    "pedestrian stopping and starting": (0.029653468047882128, 0.07586390568282951),
 }
 GROUPS = {"turning cars": [0, 1], "parked cars": [2, 3, 4], "pedestrian stopping and starting": [5]}
 

@@ -5,10 +5,9 @@ labelled tracks, so they are close to, but not, the physical truth. This module 
 
 **Annotation error.** A labelled box is the true box plus a small, temporally smooth error:
 
-- centre: ``e(t) = sigma_c * g(t)`` per world axis, where ``g`` is white noise smoothed by a
+- centre: ``e(t) = sigma_c * g(t)`` per world axis, where ``g`` is white noise convolved with a
   Gaussian kernel of standard deviation ``error_corr_s`` and scaled to unit variance (a smooth
-  stationary process with autocorrelation ``exp(-tau^2 / (4 error_corr_s^2))``, synthesised in
-  the frequency domain, see :func:`smooth_noise`);
+  stationary process with autocorrelation ``exp(-tau^2 / (4 error_corr_s^2))``);
 - heading: the same kind of process with ``sigma_h``;
 - size: one relative error per track and dimension, ``(l, w, h) * (1 + sigma_s n)`` (the box
   bottom stays on the ground).
@@ -38,6 +37,9 @@ import numba
 import numpy as np
 
 from sttrack.data.simulate.config import LabelModel
+
+_KERNEL_HALF_WIDTH = 4.0
+"""Half-width of the truncated Gaussian kernel, in kernel standard deviations."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,38 +78,30 @@ def _fast_length(n: int) -> int:
 
 
 def smooth_noise(rng: np.random.Generator, shape: tuple[int, ...], corr_frames: float) -> np.ndarray:
-    """Unit-variance stationary Gaussian processes along axis 0, autocorrelation ``exp(-k^2 / (4 s^2))``.
+    """Unit-variance stationary Gaussian-smoothed white noise along axis 0.
 
-    This is white noise smoothed by a Gaussian kernel of standard deviation ``s = corr_frames``,
-    synthesised in the frequency domain (spectral density ``exp(-w^2 s^2)``, as the kernel's
-    squared transform): random cosine and sine amplitudes for the frequencies that carry the
-    power, on a period long enough (``frames + 8 s``) that the two ends are uncorrelated.
+    White noise convolved with a Gaussian kernel of standard deviation ``s = corr_frames``
+    (truncated at 4 s, normalised to unit variance): autocorrelation ``exp(-k^2 / (4 s^2))``.
 
     Args:
         rng: random stream.
         shape: (T, ...) output shape.
-        corr_frames: standard deviation of the smoothing kernel, in frames (> 0).
+        corr_frames: standard deviation of the Gaussian kernel, in frames (> 0).
 
     Returns:
-        (T, ...) array; every entry has variance exactly 1 in expectation (stationary: no edge
-        effect).
+        (T, ...) array; every entry has variance 1 (the noise is drawn beyond both ends, so there
+        is no edge effect).
     """
+    half = int(np.ceil(_KERNEL_HALF_WIDTH * corr_frames))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / corr_frames) ** 2)
+    k /= np.sqrt(np.sum(k * k))
     frames = shape[0]
-    series = int(np.prod(shape[1:]))
-    # period: the ends uncorrelated, and >= 4 frequency bins per spectral standard deviation
-    n = _fast_length(int(np.ceil(max(frames + 8.0 * corr_frames + 1.0, 8.0 * np.pi * corr_frames))))
-    # the spectrum is below 1e-12 of its peak beyond w s = 5.26
-    top = min((n - 1) // 2, int(np.ceil(5.26 * n / (2.0 * np.pi * corr_frames))))
-    power = np.exp(-((2.0 * np.pi * corr_frames / n) * np.arange(top + 1)) ** 2)
-    power[1:] *= 2.0  # +-j both carry power; the one-sided sum counts them once
-    amp = np.sqrt(power / power.sum())
-    coef = rng.standard_normal((2, series, top + 1))
-    spec = np.zeros((series, n // 2 + 1), np.complex128)
-    # irfft: x_t = (X_0 + 2 sum_j Re(X_j e^{2 pi i j t / n})) / n
-    spec[:, : top + 1] = 0.5 * n * amp * (coef[0] - 1j * coef[1])
-    spec[:, 0] = n * amp[0] * coef[0, :, 0]
-    x = np.fft.irfft(spec, n=n, axis=1)[:, :frames]
-    return np.ascontiguousarray(x.T).reshape(shape)
+    white = rng.standard_normal((frames + 2 * half, *shape[1:]))
+    n = _fast_length(frames + 4 * half + 1)  # linear, not circular, convolution
+    # the transforms run along a contiguous axis (the same 1-D transforms, about 2x faster)
+    rows = np.ascontiguousarray(white.reshape(len(white), -1).T)
+    full = np.fft.irfft(np.fft.rfft(rows, n=n, axis=1) * np.fft.rfft(k, n=n), n=n, axis=1)
+    return np.ascontiguousarray(full[:, 2 * half: 2 * half + frames].T).reshape(shape)
 
 
 @numba.njit(cache=True)

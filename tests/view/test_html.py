@@ -59,6 +59,7 @@ def test_embedded_layers_match_the_input_tables(sim_run, replay):
         t = table.take(keep)
         frame_of_row = np.searchsorted(seg.timestamps_micros, t.timestamps_micros)
         xy, yaw, v = _world(seg.world_from_vehicle, frame_of_row, t.boxes, t.speed)
+        _, _, acc = _world(seg.world_from_vehicle, frame_of_row, t.boxes, t.accel)
         got_xy = np.column_stack([arrays[f"{key}.x"], arrays[f"{key}.y"]]) / cm + origin
         assert len(got_xy) == len(t) > 0, key
         counts = np.bincount(frame_of_row - 5, minlength=30)
@@ -73,6 +74,11 @@ def test_embedded_layers_match_the_input_tables(sim_run, replay):
         ok = vx != null
         assert np.abs(vx[ok] / cm - v[ok, 0]).max() < 0.006, key
         assert np.abs(arrays[f"{key}.vy"][ok] / cm - v[ok, 1]).max() < 0.006, key
+        for j, axis in enumerate(("ax", "ay")):
+            got = arrays[f"{key}.{axis}"]
+            assert np.array_equal(got == null, np.isnan(t.accel[:, j])), key
+            ok = got != null
+            assert np.abs(got[ok] / cm - acc[ok, j]).max() < 0.006, key
         if t.scores is not None:
             assert np.abs(arrays[f"{key}.score"] / 255 - t.scores).max() <= 0.5 / 255 + 1e-6
         if t.object_ids is not None:

@@ -228,6 +228,24 @@ def test_second_pass_rereads_beyond_the_cache_bound(folders, monkeypatch, worker
     assert np.array_equal(only_seg0[:, 1], nothing[:, 1] - seg0_alone.identity[:, 0])
 
 
+def test_eval_does_not_import_torch(folders):
+    """``sttrack eval`` needs no model: importing torch would add ~1 s to every evaluation.
+
+    (pandas still comes in through pyarrow's numpy conversions in data/io.py; see
+    docs/evaluation.md, Performance.)
+    """
+    import subprocess
+    import sys
+
+    data, tracks = folders
+    code = ("import sys; from sttrack.cli import main\n"
+            f"main(['eval', '--data', {str(data.root)!r}, '--tracks', {str(tracks)!r}, "
+            "'--no-progress'])\n"
+            "print('torch' in sys.modules, 'sttrack.model' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False False"
+
+
 def test_help(capsys):
     assert main(["eval", "--help"]) is None
     out = capsys.readouterr().out

@@ -70,9 +70,7 @@ def _true_track_errors(segments, type_value):
 
 @pytest.mark.parametrize("type_value", [
     pytest.param(1, id="vehicle"),
-    pytest.param(2, id="pedestrian", marks=pytest.mark.xfail(
-        strict=True, reason="the walkers' speed snap at waypoints (issue 11 item 4, "
-                            "docs/simulator.md); remove this mark with the fix")),
+    pytest.param(2, id="pedestrian"),
     pytest.param(4, id="cyclist"),
 ])
 def test_true_motion_is_the_exact_derivative_of_the_true_track(exact_segments, type_value):

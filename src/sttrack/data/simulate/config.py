@@ -211,11 +211,30 @@ class SimConfig(FrozenConfig):
         ego_start_before_m: distance of the ego before the intersection at the first frame
             (negative: past it), before the burn-in motion.
         ego_turn_prob: probability that the ego turns at the intersection.
+        ego_lane_change_prob: probability that the ego changes lanes after the junction.
+        ego_green_arrival_prob: probability that the ego reaches the junction in a green phase
+            at the head of its platoon (otherwise its start is random: it may wait at red).
+        ego_parked_prob: probability that the ego starts parked at a curb (it may pull out).
+        ego_slow_prob: probability that the ego drives slowly (``ego_slow_speed_mps``).
+        ego_slow_speed_mps: desired speed of a slow ego.
+        t_junction_prob: probability that the junction is a T (three legs) instead of four legs.
+        leg_angle_jitter_deg: random deviation of the legs' directions from a regular junction.
+        road_bend_prob: probability of a bend at each vertex of a leg's centre polyline.
+        road_bend_deg: heading change of a bend (drawn range, either sign).
+        road_bend_spacing_m: distance between the vertices of a leg's centre polyline.
+        turn_radius_m: (min, max) radius of the tightest point of a junction turn; turns the
+            geometry cannot fit in the range are not driven.
+        turn_lateral_accel_mps2: lateral acceleration drivers accept in curves (drawn per
+            vehicle; the curve speed limit is ``sqrt(a_lat R)``).
+        cyclist_speed_mps: desired speeds of cyclists.
         pedestrians_per_100m: pedestrians per 100 m of sidewalk (drawn per segment).
         standing_frac: fraction of pedestrians that stand still.
         crossing_frac: fraction of walking pedestrians that cross at a crosswalk.
         jaywalk_frac: fraction of walking pedestrians that cross mid-block.
-        group_prob: probability that a pedestrian walks in a group of 2-3.
+        group_prob: probability that a pedestrian walks in a group of 2.
+        pedestrian_accel_mps2: acceleration and braking of walking pedestrians (drawn range).
+        pedestrian_speed_factor: a walker's preferred speed changes every ~2 s by a factor
+            drawn from this range.
         cyclists: number of cyclists (drawn range).
         green_s: green duration of each road's signal phase (drawn range).
         yellow_s: yellow duration.
@@ -239,23 +258,38 @@ class SimConfig(FrozenConfig):
     parking_occupancy: tuple[float, float] = (0.25, 0.65)
     parking_lot_prob: float = 0.2
     moving_spacing_m: tuple[float, float] = (16.0, 38.0)
-    turn_probs: tuple[float, float] = (0.2, 0.15)
+    turn_probs: tuple[float, float] = (0.3, 0.3)
     lane_change_prob: float = 0.12
     pullouts: tuple[int, int] = (1, 3)
     long_vehicle_prob: float = 0.06
     vehicle_speed_mps: tuple[float, float] = (10.0, 15.5)
     ego_speed_mps: tuple[float, float] = (9.0, 14.0)
-    ego_start_before_m: tuple[float, float] = (-60.0, 220.0)
-    ego_turn_prob: float = 0.2
+    ego_start_before_m: tuple[float, float] = (-80.0, 100.0)
+    ego_turn_prob: float = 0.6
+    ego_lane_change_prob: float = 0.3
+    ego_green_arrival_prob: float = 0.8
+    ego_parked_prob: float = 0.05
+    ego_slow_prob: float = 0.1
+    ego_slow_speed_mps: tuple[float, float] = (2.0, 5.0)
+    t_junction_prob: float = 0.35
+    leg_angle_jitter_deg: float = 25.0
+    road_bend_prob: float = 0.7
+    road_bend_deg: tuple[float, float] = (20.0, 55.0)
+    road_bend_spacing_m: tuple[float, float] = (35.0, 90.0)
+    turn_radius_m: tuple[float, float] = (6.0, 25.0)
+    turn_lateral_accel_mps2: tuple[float, float] = (1.8, 2.8)
+    cyclist_speed_mps: tuple[float, float] = (3.5, 7.0)
     pedestrians_per_100m: tuple[float, float] = (3.0, 6.5)
     standing_frac: float = 0.35
     crossing_frac: float = 0.3
     jaywalk_frac: float = 0.04
     group_prob: float = 0.25
-    cyclists: tuple[int, int] = (2, 6)
-    green_s: tuple[float, float] = (12.0, 25.0)
+    pedestrian_accel_mps2: tuple[float, float] = (0.5, 1.5)
+    pedestrian_speed_factor: tuple[float, float] = (0.6, 1.3)
+    cyclists: tuple[int, int] = (6, 14)
+    green_s: tuple[float, float] = (10.0, 20.0)
     yellow_s: float = 3.0
-    all_red_s: float = 2.0
+    all_red_s: float = 4.0
     sensor_height_m: float = 2.2
     points_coef: float = 80000.0
     occlusion_bins: int = 1440
@@ -273,14 +307,44 @@ class SimConfig(FrozenConfig):
             raise ValueError("roads need at least one lane per direction")
         for name in ("parking_occupancy", "moving_spacing_m", "pullouts", "vehicle_speed_mps",
                      "ego_speed_mps", "pedestrians_per_100m", "cyclists",
-                     "green_s"):
+                     "green_s", "ego_slow_speed_mps", "road_bend_deg", "pedestrian_speed_factor"):
             lo, hi = getattr(self, name)
             if lo > hi or lo < 0:
-                raise ValueError(f"{name} must be a range (lo <= hi, lo >= 0), got {(lo, hi)}")
+                raise InputError(f"{name} must be a range (lo <= hi, lo >= 0), got {(lo, hi)}",
+                                 column=name)
+        for name in ("turn_radius_m", "turn_lateral_accel_mps2", "cyclist_speed_mps",
+                     "pedestrian_accel_mps2", "road_bend_spacing_m"):
+            lo, hi = getattr(self, name)
+            if lo > hi or lo <= 0:
+                raise InputError(f"{name} must be a range of positive values (0 < lo <= hi), "
+                                 f"got {(lo, hi)}", column=name)
         for name in ("parking_lot_prob", "lane_change_prob", "long_vehicle_prob", "ego_turn_prob",
-                     "standing_frac", "crossing_frac", "jaywalk_frac", "group_prob"):
+                     "standing_frac", "crossing_frac", "jaywalk_frac", "group_prob",
+                     "ego_lane_change_prob", "ego_parked_prob", "ego_slow_prob",
+                     "ego_green_arrival_prob",
+                     "t_junction_prob", "road_bend_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must lie in [0, 1]")
+                raise InputError(f"{name} must lie in [0, 1], got {getattr(self, name)}",
+                                 column=name)
+        if self.ego_parked_prob + self.ego_slow_prob > 1.0:
+            raise InputError("ego_parked_prob + ego_slow_prob must be <= 1", column="ego_slow_prob")
+        if not 0.0 <= self.leg_angle_jitter_deg <= 30.0:
+            raise InputError("leg_angle_jitter_deg must lie in [0, 30] (legs must stay >= 45 "
+                             f"degrees apart), got {self.leg_angle_jitter_deg}",
+                             column="leg_angle_jitter_deg")
+        if self.road_bend_deg[1] > 60.0:
+            raise InputError(f"road_bend_deg must stay <= 60 degrees, got {self.road_bend_deg}",
+                             column="road_bend_deg")
+        if self.road_bend_spacing_m[0] < 30.0:
+            raise InputError("road_bend_spacing_m must be >= 30 m (a bend needs room), got "
+                             f"{self.road_bend_spacing_m}", column="road_bend_spacing_m")
+        if self.turn_radius_m[0] > 15.0:
+            raise InputError("turn_radius_m's minimum must be <= 15 m, or no right turn fits the "
+                             f"junction (no drivable route), got {self.turn_radius_m}",
+                             column="turn_radius_m")
+        if self.pedestrian_speed_factor[1] > 2.0 or self.pedestrian_speed_factor[0] <= 0.0:
+            raise InputError("pedestrian_speed_factor must lie in (0, 2], got "
+                             f"{self.pedestrian_speed_factor}", column="pedestrian_speed_factor")
         if self.ego_start_before_m[0] > self.ego_start_before_m[1]:
             raise ValueError("ego_start_before_m must be a range (lo <= hi)")
         if sum(self.turn_probs) > 1 or min(self.turn_probs) < 0:

@@ -16,6 +16,7 @@ detections for every label setting.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import tempfile
@@ -35,6 +36,7 @@ from sttrack.errors import InputError
 from sttrack.geometry.transforms import make_pose, wrap_angle
 
 BURN_IN_S = 8.0
+REACH_MARGIN_M = 170.0
 OCCLUDER_MARGIN_M = 8.0
 
 
@@ -54,6 +56,103 @@ def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
+def _simulate_world(rng: np.random.Generator, cfg: SimConfig, burn: int, frames: int
+                    ) -> tuple[world.VehiclePaths, world.StaticObjects, world.Walkers, np.ndarray,
+                               np.ndarray]:
+    """Draws the map and its agents and runs them for ``burn + frames`` steps.
+
+    Returns:
+        The vehicles (the ego first), parked vehicles, pedestrians, and the (S, N, 7) / (S, P, 7)
+        map-frame states of vehicles and pedestrians over all S steps.
+    """
+    dt = cfg.dt_s
+    steps = burn + frames
+    roads = world.build_road_map(rng, cfg, steps * dt)
+    router = world.Router(roads, cfg)
+    u = rng.uniform()
+    slow = cfg.ego_parked_prob <= u < cfg.ego_parked_prob + cfg.ego_slow_prob
+    ego_v = rng.uniform(*(cfg.ego_slow_speed_mps if slow else cfg.ego_speed_mps))
+    before = rng.uniform(*cfg.ego_start_before_m) + 0.75 * ego_v * BURN_IN_S
+    ego, ego_leg = world.ego_path(rng, cfg, router, before, ego_v)
+    clear_ahead = 60.0
+    if rng.uniform() < cfg.ego_green_arrival_prob and ego.s_stop[0] > -0.5 * world.FAR:
+        # most egos reach the junction during the segment, in a green phase, at the head of
+        # their platoon (WOD's segments mostly show the ego driving through; the rest wait at
+        # red): time the ego's arrival, then the signal cycle around it
+        t_arr = BURN_IN_S + rng.uniform(0.05, 0.45) * frames * dt
+        s_new = float(ego.s_stop[0]) - 2.5 - 0.85 * ego_v * t_arr
+        if s_new > 5.0:
+            g = int(ego.road[0])
+            start = 0.0 if g == 0 else float(roads.green_s[0]) + roads.yellow_s + roads.all_red_s
+            into = rng.uniform(0.15, 0.6) * float(roads.green_s[g])
+            roads = dataclasses.replace(roads, offset_s=float((start + into - t_arr)
+                                                               % roads.cycle_s))
+            router.roads = roads
+            clear_ahead = float(ego.s_stop[0]) - s_new + 10.0
+            ego.s_init[:] = s_new
+    signal, green_left = roads.signal_states(steps, dt)
+    movers = world.moving_vehicles(rng, cfg, router)
+    # keep the ego's spawn point (and, for a green arrival, its lane up to the junction) free
+    gap = movers.s_init - ego.s_init[0]
+    same = (movers.lane_id == ego.lane_id[0]) & (movers.lane_id >= 0)
+    movers = movers.select(~(same & (gap > -25.0) & (gap < clear_ahead)))
+    bikes = world.cyclists(rng, cfg, router)
+    parked, curbside = world.parked_vehicles(rng, cfg, roads)
+    s0 = float(ego.s_init[0])
+    ego_park_len = router.roads.lane(ego_leg, True, -(float(roads.half_width_m[ego_leg])
+                                                      + 0.5 * cfg.parking_width_m)).total
+    # pull-outs where the ego will see them: ahead of it on its leg, or just past the junction
+    window = [(ego_leg, True, s0 + 15.0, min(s0 + 160.0, ego_park_len))]
+    window += [(b, False, 8.0, 70.0) for b in range(roads.legs) if b != ego_leg]
+    pulls, pulled = world.pullouts(rng, cfg, router, parked, curbside, window, burn, frames)
+    taken = np.zeros(len(parked), bool)
+    taken[pulled] = True
+    if u < cfg.ego_parked_prob:
+        # a parked ego: it stands at a curb spot of its leg and may pull out during the segment
+        free = curbside.leg == ego_leg
+        spot, spot_idx = world.pullouts(rng, cfg, router, parked, world._Curbside(
+            curbside.leg, curbside.inbound & free & ~taken[:len(curbside.leg)], curbside.s_park,
+            curbside.forward), [(ego_leg, True, 20.0, ego_park_len - 20.0)], burn, frames,
+            count=1, go_late=True)
+        if len(spot):
+            ego = spot
+            ego.length[:], ego.width[:], ego.height[:] = 4.9, 1.95, 1.75
+            ego.v_des[:] = rng.uniform(*cfg.ego_speed_mps)
+            taken[spot_idx] = True
+    parked = parked.select(~taken)
+    peds = world.walkers(rng, cfg, roads, steps)
+    ped_states, on_road = agents.simulate_walkers(peds, green_left, dt)
+    vehicles = world.VehiclePaths.concat([ego, movers, bikes, pulls])
+    vehicles = vehicles.select(_reachable_near(vehicles, steps * dt, REACH_MARGIN_M))
+    veh_states = agents.simulate_vehicles(vehicles, signal, ped_states[..., :2], dt, on_road,
+                                          roads.left_phase(steps, dt))
+    return vehicles, parked, peds, veh_states, ped_states
+
+
+def _reachable_near(vehicles: world.VehiclePaths, total_s: float, margin_m: float) -> np.ndarray:
+    """Vehicles whose reachable stretch of path comes within ``margin_m`` of the ego's (vehicle 0).
+
+    The others can neither be seen nor lead a vehicle that is seen (a leader is within the
+    follower's 90 m look-ahead), so they are not simulated.
+
+    Returns:
+        (N,) bool, True for the ego.
+    """
+    reach = np.maximum(vehicles.v_des, vehicles.v_init) * total_s * 1.1 + 20.0
+    samples = np.linspace(0.0, 1.0, 24)
+    xy = np.zeros((len(vehicles), len(samples), 2))
+    for c in np.unique(vehicles.curve):
+        rows = np.flatnonzero(vehicles.curve == c)
+        s = vehicles.s_init[rows, None] + reach[rows, None] * samples[None, :]
+        x, y, _ = vehicles.curves[c].pose_at(s.ravel())
+        xy[rows] = np.stack([x, y], -1).reshape(len(rows), len(samples), 2)
+    ego = xy[0]
+    d2 = ((xy[:, :, None, :] - ego[None, None, :, :]) ** 2).sum(-1).min(axis=(1, 2))
+    keep = d2 <= margin_m ** 2
+    keep[0] = True
+    return keep
+
+
 def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     """Simulates one segment; pure and deterministic in (name, seed, config).
 
@@ -70,47 +169,10 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     frames = cfg.frames
     dt = cfg.dt_s
     burn = int(round(BURN_IN_S / dt))
-    steps = burn + frames
     ss_world, ss_sensor, ss_det = np.random.SeedSequence(seed).spawn(3)
     rng = np.random.default_rng(ss_world)
 
-    roads = world.build_road_map(rng, cfg, steps * dt)
-    signal, green_left = roads.signal_states(steps, dt)
-    ego_v = rng.uniform(*cfg.ego_speed_mps)
-    x_e = -(rng.uniform(*cfg.ego_start_before_m) + 0.75 * ego_v * BURN_IN_S)
-    ego = world.ego_path(rng, cfg, roads, x_e)
-    ego.v_des[:] = ego_v
-    ego.v_init[:] = ego_v * 0.8
-    # fill the lanes where vehicles can come into view during the segment
-    reach = 13.0 * (steps * dt)  # a typical travel over the simulated time
-    regions = np.array([
-        [x_e - 120.0, x_e + 0.75 * reach + 100.0],
-        [-(reach + 100.0), 120.0],
-        [-(x_e + 1.5 * reach + 120.0), -(x_e - 120.0)],
-        [-(reach + 100.0), 120.0],
-    ])
-    movers = world.moving_vehicles(rng, cfg, roads, regions)
-    # keep the ego's spawn point free
-    same_lane = (movers.approach == 0) & (np.abs(movers.p0[:, 1] - ego.p0[0, 1]) < 0.5)
-    movers_keep = ~(same_lane & (np.abs(movers.p0[:, 0] - x_e) < 25.0))
-    movers = world.VehiclePaths(**{k: v[movers_keep] for k, v in vars(movers).items()})
-    bikes = world.cyclists(rng, cfg, roads, regions)
-    x_lo, x_hi = x_e - 120.0, x_e + 0.75 * ego_v * BURN_IN_S + 20.0 * frames * dt + 120.0
-    parked = world.parked_vehicles(rng, cfg, roads, (x_lo, x_hi), (-250.0, 250.0),
-                                   (x_e + 0.75 * ego_v * BURN_IN_S - 40.0, x_hi - 100.0))
-    x_start = x_e + 0.75 * ego_v * BURN_IN_S
-    pulls, pulled = world.pullouts(rng, cfg, roads, parked, (x_start + 15.0, x_start + 160.0),
-                                   burn, frames)
-    keep_parked = np.ones(len(parked), bool)
-    keep_parked[pulled] = False
-    parked = world.StaticObjects(**{k: v[keep_parked] for k, v in vars(parked).items()})
-    peds = world.walkers(rng, cfg, roads, (x_lo, x_hi), (-220.0, 220.0))
-
-    ped_states = agents.simulate_walkers(peds, green_left, dt)
-    vehicles = world.VehiclePaths.concat([ego, movers, bikes, pulls])
-    ped_x, ped_y = ped_states[..., 0], ped_states[..., 1]
-    on_road = (np.abs(ped_y) < roads.curb_m[0]) | (np.abs(ped_x) < roads.curb_m[1])
-    veh_states = agents.simulate_vehicles(vehicles, signal, ped_states[..., :2], dt, on_road)
+    vehicles, parked, peds, veh_states, ped_states = _simulate_world(rng, cfg, burn, frames)
     ped_states = ped_states[burn:]
     veh_states = veh_states[burn:]
 

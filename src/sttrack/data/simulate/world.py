@@ -1,22 +1,32 @@
-"""The procedural road map of a simulated segment and the initial placement of its agents.
+"""The procedural road map of a simulated segment and the initial placement of its agents (DESIGN §6).
 
-Map frame (metres): the ego's road ("main", road 0) runs along x with its centre line at y = 0;
-the crossing road (road 1) runs along y with its centre line at x = 0, so the intersection is at
-the origin. Each road has ``lanes`` driving lanes per direction (right-hand traffic), a parking
-lane along both curbs and sidewalks beyond them. Crosswalks continue each road's sidewalks across
-the other road; stop lines sit 1 m before the crosswalks. Signals alternate green / yellow /
-all-red between the two roads.
+Geometry: every path of the world (road centre lines, lanes, turn connectors, sidewalks, the
+walks of pedestrians) is a :class:`Curve`, a chain of pieces of constant curvature ``k`` (straight
+lines when ``k = 0``, circular arcs otherwise). Corners of polylines are rounded by *transitions*:
+the curvature ramps up, stays, and ramps down in :data:`TRANSITION_SHAPE` steps (a clothoid-arc-
+clothoid approximated by seven constant-curvature pieces), so headings are continuous and the
+curvature changes in small steps (curvature continuity up to the ramp's step). The offset of a
+piece by ``y`` to its left is again a piece, of curvature ``k / (1 - k y)`` and length
+``L (1 - k y)``, so lanes, parking lanes and sidewalks are exact parallels of the centre lines.
 
-An *approach* ``a`` is a direction of travel: 0 east (road 0), 1 north (road 1), 2 west (road 0),
-3 south (road 1). In the approach frame a point is ``C + u * d + y * n`` with ``d`` the direction
-of travel, ``n`` its left normal, ``u`` the "along" coordinate (negative before the intersection)
-and ``y`` the lateral offset (lane ``i``, 0 innermost, has ``y = -(i + 0.5) * lane_width``).
+Map (map frame, metres, no special orientation): one junction at the origin with three legs (a
+T-junction) or four legs leaving at random angles; each leg is a two-way road with ``lanes`` lanes
+per direction (right-hand traffic), a parking lane along both curbs and sidewalks beyond them. A
+leg runs straight for 25-45 m from the junction, then bends (transitions of radius >=
+``road_radius_min_m``) at random. Crosswalks cross every leg at its junction edge; stop lines sit
+1 m before them. Two signal groups (legs 0/2 and 1/3, or the T's through road and its stem)
+alternate green / yellow / all-red. Parking lots with perpendicular or angled bays stand behind
+some sidewalks; driveways are gaps in the curb parking.
 
-Vehicle paths (:class:`VehiclePaths`) are a straight piece, an optional circular arc (a turn at
-the intersection) and a straight exit, plus a smooth lateral offset ``d(s)`` on the first piece
-(lane changes, pulling out of a parking spot). Because agents move by arc length ``s(t)`` along
-such paths, velocities and accelerations are exact derivatives:
-``v = s' (T + d_s N)``, ``a = s'' (T + d_s N) + s'^2 (d_ss N + kappa T_perp)``.
+Agents move by arc length ``s(t)`` along a curve with a smooth lateral offset ``d(s)`` (lane
+changes, pulling out of a parking spot, a cyclist's offset in its lane, a pedestrian beside a
+group member). With ``T``/``N`` the unit tangent/normal of the curve at ``s``, ``kappa`` its
+curvature and ``g = 1 - kappa d`` the position is ``P(s) + d N`` and
+
+``v = s' W``, ``W = g T + d_s N``,
+``a = s'' W + s'^2 (-2 kappa d_s T + (kappa g + d_ss) N)``,
+
+the exact first and second time derivatives (see :func:`agents.pose`).
 """
 
 from __future__ import annotations
@@ -26,62 +36,293 @@ import dataclasses
 import numpy as np
 
 from sttrack.data.simulate.config import SimConfig
+from sttrack.errors import InputError
 
 FAR = 1.0e9
-"""Length of the unbounded straight pieces of paths (and 'no stop line' marker)."""
+"""Length of the unbounded last piece of vehicle paths (and 'no stop line' marker)."""
 
 KIND_CAR, KIND_CYCLIST = 0, 1
 
+TRANSITION_SHAPE = np.array([1.0, 2.0, 3.0, 3.0, 3.0, 2.0, 1.0]) / 3.0
+"""Relative curvature of the equal-length pieces of a corner transition."""
+
+STOP_BACK_M = 5.0
+"""Distance of the stop line before a leg's junction edge (the crosswalk lies in between)."""
+
+CROSSWALK_M = 2.25
+"""Station of the crosswalk centre line past a leg's junction edge."""
+
+LEG_LENGTH_M = 520.0
+NEAR_FILL_M = 150.0
+LEFT_PHASE_S = 6.0
+UPSTREAM_SPACING_FACTOR = 2.5
+ROAD_RADIUS_MIN_M = 35.0
+PED_REACH_M = 330.0
+
+
+# --- curves ------------------------------------------------------------------------------------
+
+def _sinc(u: np.ndarray) -> np.ndarray:
+    small = np.abs(u) < 1e-6
+    safe = np.where(small, 1.0, u)
+    return np.where(small, 1.0 - u * u / 6.0, np.sin(safe) / safe)
+
+
+def advance(x: np.ndarray, y: np.ndarray, h: np.ndarray, k: np.ndarray, ds: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose after arc length ``ds`` on pieces of curvature ``k`` starting at ``(x, y, h)``."""
+    chord = ds * _sinc(0.5 * k * ds)
+    hm = h + 0.5 * k * ds
+    return x + chord * np.cos(hm), y + chord * np.sin(hm), h + k * ds
+
+
+@dataclasses.dataclass(frozen=True)
+class Curve:
+    """A chain of P constant-curvature pieces.
+
+    Attributes:
+        x, y, h: (P,) map-frame start pose of each piece.
+        k: (P,) signed curvature (left positive, 1/m).
+        length: (P,) arc length of each piece.
+        flag: (P,) int8 marker (1: the piece crosses a roadway; pedestrians only).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    h: np.ndarray
+    k: np.ndarray
+    length: np.ndarray
+    flag: np.ndarray
+
+    @staticmethod
+    def from_pieces(x0: float, y0: float, h0: float, k: np.ndarray, length: np.ndarray,
+                    flag: np.ndarray | None = None) -> Curve:
+        """Chains pieces of curvature ``k`` and ``length`` from the pose ``(x0, y0, h0)``."""
+        k = np.asarray(k, float)
+        length = np.asarray(length, float)
+        h = h0 + np.concatenate([[0.0], np.cumsum(k * length)[:-1]])
+        chord = length * _sinc(0.5 * k * length)
+        hm = h + 0.5 * k * length
+        x = x0 + np.concatenate([[0.0], np.cumsum(chord * np.cos(hm))[:-1]])
+        y = y0 + np.concatenate([[0.0], np.cumsum(chord * np.sin(hm))[:-1]])
+        f = np.zeros(len(k), np.int8) if flag is None else np.asarray(flag, np.int8)
+        return Curve(x, y, h, k, length, f)
+
+    @property
+    def total(self) -> float:
+        """Total arc length."""
+        return float(self.length.sum())
+
+    @property
+    def starts(self) -> np.ndarray:
+        """(P,) arc length at the start of each piece."""
+        return np.concatenate([[0.0], np.cumsum(self.length)[:-1]])
+
+    def end_pose(self) -> tuple[float, float, float]:
+        """Pose at the end of the last piece."""
+        x, y, h = advance(self.x[-1:], self.y[-1:], self.h[-1:], self.k[-1:], self.length[-1:])
+        return float(x[0]), float(y[0]), float(h[0])
+
+    def pose_at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions and headings at arc lengths ``s`` (the last piece extends beyond the end)."""
+        s = np.asarray(s, float)
+        j = np.clip(np.searchsorted(self.starts, s, side="right") - 1, 0, len(self.k) - 1)
+        return advance(self.x[j], self.y[j], self.h[j], self.k[j], s - self.starts[j])
+
+    def offset(self, lateral_m: float) -> Curve:
+        """The parallel curve ``lateral_m`` to the left (negative: right).
+
+        Raises:
+            ValueError: when the offset crosses a centre of curvature.
+        """
+        g = 1.0 - self.k * lateral_m
+        if np.any(g <= 0.05):
+            raise ValueError("offset beyond a centre of curvature")
+        return Curve(self.x - lateral_m * np.sin(self.h), self.y + lateral_m * np.cos(self.h),
+                     self.h.copy(), self.k / g, self.length * g, self.flag.copy())
+
+    def reversed(self) -> Curve:
+        """The same curve driven the other way."""
+        xe, ye, he = advance(self.x, self.y, self.h, self.k, self.length)
+        return Curve(xe[::-1].copy(), ye[::-1].copy(), he[::-1] + np.pi, -self.k[::-1],
+                     self.length[::-1].copy(), self.flag[::-1].copy())
+
+    def trim(self, lo: float, hi: float) -> Curve:
+        """The part between arc lengths ``lo`` and ``hi``."""
+        st = self.starts
+        end = st + self.length
+        keep = (end > lo + 1e-9) & (st < hi - 1e-9)
+        idx = np.flatnonzero(keep)
+        x, y, h = self.x[idx].copy(), self.y[idx].copy(), self.h[idx].copy()
+        k, length = self.k[idx].copy(), self.length[idx].copy()
+        cut = max(0.0, lo - st[idx[0]])
+        if cut > 0:
+            x[:1], y[:1], h[:1] = advance(x[:1], y[:1], h[:1], k[:1], np.array([cut]))
+            length[0] -= cut
+        length[-1] = min(length[-1], hi - max(lo, st[idx[-1]]))
+        return Curve(x, y, h, k, length, self.flag[idx].copy())
+
+    @staticmethod
+    def concat(parts: list[Curve]) -> Curve:
+        """Chains curves (each must start where the previous one ends)."""
+        return Curve(*(np.concatenate([getattr(p, f.name) for p in parts])
+                       for f in dataclasses.fields(Curve)))
+
+    def extended(self, length_m: float = FAR) -> Curve:
+        """The curve followed by a straight piece of ``length_m`` (vehicle paths never end)."""
+        x, y, h = self.end_pose()
+        tail = Curve(np.array([x]), np.array([y]), np.array([h]), np.zeros(1),
+                     np.array([length_m]), np.zeros(1, np.int8))
+        return Curve.concat([self, tail])
+
+    def min_radius(self) -> float:
+        """Smallest radius of curvature (inf for a straight chain)."""
+        k = np.abs(self.k[self.length > 1e-9])
+        return float(1.0 / k.max()) if len(k) and k.max() > 0 else float("inf")
+
+
+def _transition_tangent(delta: np.ndarray) -> np.ndarray:
+    """Tangent length of a unit-length transition turning by ``delta`` (symmetric shape)."""
+    kk = len(TRANSITION_SHAPE)
+    kap = delta[:, None] * TRANSITION_SHAPE[None, :] / (TRANSITION_SHAPE.sum() / kk)
+    ds = np.full_like(kap, 1.0 / kk)
+    x = np.zeros(len(delta))
+    y = np.zeros(len(delta))
+    h = np.zeros(len(delta))
+    for j in range(kk):
+        x, y, h = advance(x, y, h, kap[:, j], ds[:, j])
+    small = np.abs(delta) < 1e-9
+    tan = np.tan(np.where(small, 1.0, delta))
+    return np.where(small, 0.5, x - y / tan)
+
+
+def rounded_polyline(points: np.ndarray, frac: float = 0.9, radius_max_m: float = FAR,
+                     segment_flags: np.ndarray | None = None,
+                     tangent_cap_m: np.ndarray | None = None) -> tuple[Curve, np.ndarray]:
+    """A curve through ``points`` whose corners are rounded by transitions.
+
+    Args:
+        points: (M, 2) polyline vertices (M >= 2, no repeated points, no U-turns).
+        frac: share of a segment's length that the corner transitions at its ends may use
+            (halved for a segment with a rounded corner at both ends).
+        radius_max_m: the tightest radius of a transition is at most this (smaller tangents).
+        segment_flags: (M - 1,) flag of the straight part of each segment.
+        tangent_cap_m: (M,) optional cap of each vertex's tangent length.
+
+    Returns:
+        The curve and (M,) arc length at each vertex (at the end of its transition; corners with
+        no turn are exact).
+    """
+    p = np.asarray(points, float)
+    e = np.diff(p, axis=0)
+    seg = np.hypot(e[:, 0], e[:, 1])
+    phi = np.arctan2(e[:, 1], e[:, 0])
+    m = len(p)
+    delta = np.zeros(m)
+    delta[1:-1] = (phi[1:] - phi[:-1] + np.pi) % (2 * np.pi) - np.pi
+    turning = np.abs(delta) > 1e-9
+    share = np.where(turning[:-1] & turning[1:], 0.5 * frac, frac)  # per segment
+    tan_len = np.zeros(m)
+    tau = _transition_tangent(delta)
+    mean_shape = TRANSITION_SHAPE.sum() / len(TRANSITION_SHAPE)
+    if m > 2:
+        cap = np.minimum(share[:-1] * seg[:-1], share[1:] * seg[1:])
+        r_cap = radius_max_m * np.abs(delta[1:-1]) * tau[1:-1] / mean_shape
+        tan_len[1:-1] = np.where(turning[1:-1], np.minimum(cap, r_cap), 0.0)
+    if tangent_cap_m is not None:
+        tan_len = np.minimum(tan_len, tangent_cap_m)
+    trans_len = np.where(turning, tan_len / tau, 0.0)
+    kk = len(TRANSITION_SHAPE)
+    n_seg = m - 1
+    # per segment: its straight part, then the transition at its end vertex
+    k_tab = np.zeros((n_seg, 1 + kk))
+    l_tab = np.zeros((n_seg, 1 + kk))
+    f_tab = np.zeros((n_seg, 1 + kk), np.int8)
+    l_tab[:, 0] = seg - tan_len[:-1] - tan_len[1:]
+    if segment_flags is not None:
+        f_tab[:, 0] = segment_flags
+    end_v = np.arange(1, m)
+    tl = trans_len[end_v]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k_peak = np.where(tl > 0, delta[end_v] / (tl * mean_shape), 0.0)
+    k_tab[:, 1:] = k_peak[:, None] * TRANSITION_SHAPE[None, :]
+    l_tab[:, 1:] = (tl / kk)[:, None]
+    k_flat, l_flat, f_flat = k_tab.ravel(), l_tab.ravel(), f_tab.ravel()
+    ends = np.cumsum(l_flat)
+    vertex_s = np.concatenate([[0.0], ends.reshape(n_seg, 1 + kk)[:, -1]])
+    keep = l_flat > 1e-9
+    curve = Curve.from_pieces(p[0, 0], p[0, 1], phi[0], k_flat[keep], l_flat[keep], f_flat[keep])
+    return curve, vertex_s
+
+
+# --- the road map ------------------------------------------------------------------------------
 
 @dataclasses.dataclass(frozen=True)
 class RoadMap:
-    """Geometry and signal timing of one segment's roads.
+    """Geometry and signal timing of one segment's junction and its legs.
 
     Attributes:
-        lanes: (2,) driving lanes per direction of road 0 and road 1.
+        theta: (L,) outward heading of each leg at the junction.
+        group: (L,) signal group of each leg (0 or 1).
+        opposite: (L,) the leg across the junction (-1: none, the stem of a T).
+        lanes: (L,) driving lanes per direction.
         lane_width_m: lane width.
-        half_width_m: (2,) centre line to outer lane edge.
-        curb_m: (2,) centre line to curb (outer edge of the parking lane).
+        half_width_m: (L,) centre line to outer lane edge.
+        curb_m: (L,) centre line to curb (outer edge of the parking lane).
         sidewalk_m: sidewalk width.
+        edge_m: (L,) station (distance from the junction centre) where the leg's road begins.
+        centre: outward centre line of every leg, from the junction centre (station 0).
         cycle_s: signal cycle length.
-        green_s: (2,) green time per road; yellow and all-red follow each green.
+        green_s: (2,) green time per group; yellow and all-red follow each green.
         yellow_s: yellow time.
         all_red_s: all-red time.
         offset_s: time into the cycle at t = 0 of the simulation (start of burn-in).
     """
 
+    theta: np.ndarray
+    group: np.ndarray
+    opposite: np.ndarray
     lanes: np.ndarray
     lane_width_m: float
     half_width_m: np.ndarray
     curb_m: np.ndarray
     sidewalk_m: float
+    edge_m: np.ndarray
+    centre: tuple[Curve, ...]
     cycle_s: float
     green_s: np.ndarray
     yellow_s: float
     all_red_s: float
     offset_s: float
+    _cache: dict = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
-    def approach_axes(self, approach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Heading, direction ``d`` and left normal ``n`` of approaches.
+    @property
+    def legs(self) -> int:
+        """Number of legs."""
+        return len(self.theta)
 
-        Args:
-            approach: (N,) approach indices 0..3.
+    def direction(self, leg: int, inbound: bool) -> Curve:
+        """Centre line of one direction of a leg, from the junction edge outward or back to it."""
+        key = ("dir", leg, inbound)
+        if key not in self._cache:
+            c = self.centre[leg]
+            out = c.trim(float(self.edge_m[leg]), c.total)
+            self._cache[key] = out.reversed() if inbound else out
+        return self._cache[key]  # type: ignore[no-any-return]
 
-        Returns:
-            (N,) heading, (N, 2) d, (N, 2) n.
-        """
-        heading = np.asarray(approach) * (np.pi / 2)
-        d = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-        n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
-        return heading, np.round(d, 12), np.round(n, 12)
+    def lane(self, leg: int, inbound: bool, lateral_m: float) -> Curve:
+        """A parallel of a direction's centre line (``lateral_m`` < 0: right of travel)."""
+        key = ("lane", leg, inbound, round(lateral_m, 6))
+        if key not in self._cache:
+            self._cache[key] = self.direction(leg, inbound).offset(lateral_m)
+        return self._cache[key]  # type: ignore[no-any-return]
 
-    def stop_along(self, approach: np.ndarray) -> np.ndarray:
-        """(N,) along coordinate of the stop line of each approach."""
-        other = 1 - np.asarray(approach) % 2
-        return -(self.curb_m[other] + self.sidewalk_m + 1.0)
+    def lane_y(self, lane: int) -> float:
+        """Lateral offset of lane ``lane`` (0 innermost) from its direction's centre line."""
+        return -(lane + 0.5) * self.lane_width_m
 
     def signal_states(self, steps: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Signal state and remaining green time per step and road.
+        """Signal state and remaining green time per step and group.
 
         Returns:
             (steps, 2) int8 states (0 green, 1 yellow, 2 red) and (steps, 2) float remaining green
@@ -90,7 +331,7 @@ class RoadMap:
         t = (np.arange(steps) * dt_s + self.offset_s) % self.cycle_s
         g0, g1 = self.green_s
         y, ar = self.yellow_s, self.all_red_s
-        start = np.array([0.0, g0 + y + ar])  # phase start of each road's green
+        start = np.array([0.0, g0 + y + ar])  # phase start of each group's green
         tau = (t[:, None] - start[None, :]) % self.cycle_s
         green = tau < np.array([g0, g1])
         yellow = ~green & (tau < np.array([g0, g1]) + y)
@@ -98,38 +339,113 @@ class RoadMap:
         remaining = np.where(green, np.array([g0, g1]) - tau, 0.0)
         return state, remaining
 
+    def left_phase(self, steps: int, dt_s: float) -> np.ndarray:
+        """(steps, 2) bool: the first ``LEFT_PHASE_S`` of each green, when only left turns go.
+
+        A leading protected left-turn phase: without it, left turners wait for a gap in dense
+        oncoming traffic that a two-lane stream rarely leaves and block their lane for cycles.
+        """
+        t = (np.arange(steps) * dt_s + self.offset_s) % self.cycle_s
+        g0, _ = self.green_s
+        start = np.array([0.0, g0 + self.yellow_s + self.all_red_s])
+        tau = (t[:, None] - start[None, :]) % self.cycle_s
+        return tau < LEFT_PHASE_S
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _leg_centre(rng: np.random.Generator, config: SimConfig, theta: float, edge: float,
+                max_dev: float) -> Curve:
+    """Outward centre line of one leg: straight for 25 m past the junction edge, then bends."""
+    lo_b, hi_b = np.deg2rad(config.road_bend_deg)
+    for _ in range(20):
+        straight0 = edge + 25.0 + rng.uniform(10.0, 40.0)
+        pts = [np.zeros(2), straight0 * np.array([np.cos(theta), np.sin(theta)])]
+        heading, dev, total = theta, 0.0, straight0
+        while total < LEG_LENGTH_M + 60.0:
+            length = rng.uniform(*config.road_bend_spacing_m)
+            turn = 0.0
+            if rng.uniform() < config.road_bend_prob:
+                turn = rng.uniform(lo_b, hi_b) * rng.choice([-1.0, 1.0])
+                if abs(dev + turn) > max_dev:
+                    turn = -turn if abs(dev - turn) <= max_dev else 0.0
+            dev += turn
+            heading += turn
+            pts.append(pts[-1] + length * np.array([np.cos(heading), np.sin(heading)]))
+            total += length
+        cap = np.full(len(pts), FAR)
+        cap[1] = straight0 - edge - 25.0  # keep 25 m straight past the junction edge
+        curve, _ = rounded_polyline(np.array(pts), frac=0.9, tangent_cap_m=cap)
+        if curve.min_radius() >= ROAD_RADIUS_MIN_M:
+            return curve
+    # a straight leg always fits
+    far = (LEG_LENGTH_M + 60.0) * np.array([np.cos(theta), np.sin(theta)])
+    return rounded_polyline(np.array([np.zeros(2), far]))[0]
+
 
 def build_road_map(rng: np.random.Generator, config: SimConfig, total_s: float) -> RoadMap:
-    """Draws one segment's road map and signal timing."""
-    lanes = np.array([config.lanes_main, rng.choice(np.array(config.lanes_cross_choices))])
-    half = lanes * config.lane_width_m
-    curb = half + config.parking_width_m
-    green = rng.uniform(*config.green_s, size=2)
-    cycle = float(green.sum() + 2 * (config.yellow_s + config.all_red_s))
-    return RoadMap(
-        lanes=lanes,
-        lane_width_m=config.lane_width_m,
-        half_width_m=half.astype(float),
-        curb_m=curb.astype(float),
-        sidewalk_m=config.sidewalk_width_m,
-        cycle_s=cycle,
-        green_s=green,
-        yellow_s=config.yellow_s,
-        all_red_s=config.all_red_s,
-        offset_s=float(rng.uniform(0.0, cycle)),
-    )
+    """Draws one segment's junction, legs and signal timing.
 
+    Raises:
+        InputError: when the settings admit no map with a drivable route (after retries).
+    """
+    w = config.lane_width_m
+    jit = np.deg2rad(config.leg_angle_jitter_deg)
+    for _ in range(30):
+        base = rng.uniform(-np.pi, np.pi)
+        if rng.uniform() < config.t_junction_prob:
+            theta = base + np.array([0.0, np.pi + rng.uniform(-jit, jit),
+                                     0.5 * np.pi + rng.uniform(-1.5 * jit, 1.5 * jit)])
+            group = np.array([0, 0, 1])
+            opposite = np.array([1, 0, -1])
+        else:
+            theta = base + np.arange(4) * 0.5 * np.pi + rng.uniform(-jit, jit, 4)
+            group = np.array([0, 1, 0, 1])
+            opposite = np.array([2, 3, 0, 1])
+        theta = _wrap(theta)
+        sep = np.abs(_wrap(theta[:, None] - theta[None, :]))
+        np.fill_diagonal(sep, np.pi)
+        if sep.min() < np.deg2rad(45.0):
+            continue
+        cross_lanes = int(rng.choice(np.array(config.lanes_cross_choices)))
+        lanes = np.where(group == 0, config.lanes_main, cross_lanes).astype(np.int64)
+        half = lanes * w
+        curb = half + config.parking_width_m
+        outer = curb + config.sidewalk_width_m
+        edge = np.zeros(len(theta))
+        for a in range(len(theta)):
+            need = outer[a] + 2.0
+            for b in range(len(theta)):
+                phi = sep[a, b]
+                if b == a or phi > np.deg2rad(170.0):
+                    continue
+                need = max(need, (outer[b] + outer[a] * np.cos(phi)) / np.sin(phi) + 2.0)
+            edge[a] = need
+        centres = tuple(_leg_centre(rng, config, float(theta[a]), float(edge[a]),
+                                    max(0.0, 0.5 * float(np.min(sep[a])) - np.deg2rad(12.0)))
+                        for a in range(len(theta)))
+        green = rng.uniform(*config.green_s, size=2)
+        cycle = float(green.sum() + 2 * (config.yellow_s + config.all_red_s))
+        return RoadMap(theta=theta, group=group, opposite=opposite, lanes=lanes, lane_width_m=w,
+                       half_width_m=half.astype(float), curb_m=curb.astype(float),
+                       sidewalk_m=config.sidewalk_width_m, edge_m=edge, centre=centres,
+                       cycle_s=cycle, green_s=green, yellow_s=config.yellow_s,
+                       all_red_s=config.all_red_s, offset_s=float(rng.uniform(0.0, cycle)))
+    raise InputError("no drivable junction: the legs never leave 45 degrees apart; "
+                     "lower leg_angle_jitter_deg", column="leg_angle_jitter_deg")
+
+
+# --- vehicle paths -----------------------------------------------------------------------------
 
 @dataclasses.dataclass
 class VehiclePaths:
-    """Struct-of-arrays description of N vehicles (or cyclists) moving along paths.
+    """Struct-of-arrays description of N vehicles (or cyclists) moving along curves.
 
     Attributes:
-        p0: (N, 2) map position of ``s = 0`` (before the lateral offset).
-        h0: (N,) heading of the first straight piece.
-        len0: (N,) length of the first straight piece (``FAR`` for straight paths).
-        kappa: (N,) signed curvature of the arc (0: none).
-        len1: (N,) arc length.
+        curves: the distinct curves; vehicle ``i`` drives ``curves[curve[i]]``.
+        curve: (N,) index into ``curves``.
         d0: (N,) lateral offset at the start (left positive).
         dd: (N,) total lateral offset change of the lane change / pull-out.
         s_c: (N,) arc length where the lateral change starts.
@@ -137,24 +453,30 @@ class VehiclePaths:
         s_init: (N,) initial arc length.
         v_init: (N,) initial speed.
         v_des: (N,) desired speed.
-        v_turn: (N,) speed limit on the arc.
+        a_lat: (N,) lateral acceleration accepted in curves (speed limit ``sqrt(a_lat / |k|)``).
         a_max: (N,) maximum acceleration.
         b_comf: (N,) comfortable deceleration.
         headway_s: (N,) desired time headway.
         gap_min_m: (N,) minimum standstill gap.
         s_stop: (N,) arc length of the stop line (``-FAR``: none ahead).
-        road: (N,) road whose signal applies.
-        approach: (N,) approach index (for left-turn yielding).
+        road: (N,) signal group whose signal applies.
+        approach: (N,) leg the vehicle comes from (-1: none).
+        oncoming: (N,) leg of the oncoming traffic a left turn yields to (-1: none).
+        s_turn: (N,) arc length where a left turn starts (``-FAR``: not turning left).
         go_step: (N,) step before which the vehicle stays parked (pull-outs).
         length: (N,) box length. width: (N,) box width. height: (N,) box height.
         kind: (N,) ``KIND_CAR`` or ``KIND_CYCLIST``.
+        lane_id: (N,) the lane the path starts on (``8 * leg + lane``, +100 for an exit lane;
+            -1: an offset path); paths starting on one lane share its arc length.
+        lc_curve: (N,) curve of the lane a lane change leads to (-1: none): once the change is
+            complete the vehicle drives that curve (no lateral offset, so its speed stays smooth
+            through the curvature steps of a bend).
+        lc_first: (N,) index of the piece of ``curves[curve]`` where the exit lane begins (the
+            pieces from there on are parallels of ``curves[lc_curve]``'s).
     """
 
-    p0: np.ndarray
-    h0: np.ndarray
-    len0: np.ndarray
-    kappa: np.ndarray
-    len1: np.ndarray
+    curves: list[Curve]
+    curve: np.ndarray
     d0: np.ndarray
     dd: np.ndarray
     s_c: np.ndarray
@@ -162,7 +484,7 @@ class VehiclePaths:
     s_init: np.ndarray
     v_init: np.ndarray
     v_des: np.ndarray
-    v_turn: np.ndarray
+    a_lat: np.ndarray
     a_max: np.ndarray
     b_comf: np.ndarray
     headway_s: np.ndarray
@@ -170,25 +492,47 @@ class VehiclePaths:
     s_stop: np.ndarray
     road: np.ndarray
     approach: np.ndarray
+    oncoming: np.ndarray
+    s_turn: np.ndarray
     go_step: np.ndarray
     length: np.ndarray
     width: np.ndarray
     height: np.ndarray
     kind: np.ndarray
+    lane_id: np.ndarray
+    lc_curve: np.ndarray
+    lc_first: np.ndarray
 
     def __len__(self) -> int:
-        return len(self.h0)
+        return len(self.curve)
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name != "curves"}
+
+    def select(self, keep: np.ndarray) -> VehiclePaths:
+        """The vehicles where ``keep`` (bool or indices)."""
+        return VehiclePaths(curves=self.curves, **{k: v[keep] for k, v in self._arrays().items()})
 
     @staticmethod
     def concat(parts: list[VehiclePaths]) -> VehiclePaths:
         """Concatenates path sets."""
-        return VehiclePaths(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
-                               for f in dataclasses.fields(VehiclePaths)})
+        curves: list[Curve] = []
+        arrays: dict[str, list[np.ndarray]] = {}
+        for p in parts:
+            for k, v in p._arrays().items():
+                if k == "curve":
+                    v = v + len(curves)
+                elif k == "lc_curve":
+                    v = np.where(v >= 0, v + len(curves), -1)
+                arrays.setdefault(k, []).append(v)
+            curves.extend(p.curves)
+        return VehiclePaths(curves=curves, **{k: np.concatenate(v) for k, v in arrays.items()})
 
 
 @dataclasses.dataclass
 class StaticObjects:
-    """Objects that never move (parked vehicles, pedestrians standing are handled as walkers).
+    """Objects that never move (parked vehicles).
 
     Attributes:
         xy: (N, 2) map positions. heading: (N,). length, width, height: (N,).
@@ -203,32 +547,9 @@ class StaticObjects:
     def __len__(self) -> int:
         return len(self.heading)
 
-
-@dataclasses.dataclass
-class Walkers:
-    """Pedestrians following polylines of waypoints, stopping at each (see ``agents.simulate_walkers``).
-
-    Attributes:
-        waypoints: (P, K, 2) map positions. num_waypoints: (P,) used waypoints (1: standing).
-        dwell_s: (P, K) wait at each waypoint before leaving it.
-        wait_road: (P, K) road crossed on the leg leaving each waypoint, whose walk signal the
-            pedestrian waits for (-1: none).
-        v_des: (P,). heading0: (P,) heading while standing.
-        length, width, height: (P,) box sizes.
-    """
-
-    waypoints: np.ndarray
-    num_waypoints: np.ndarray
-    dwell_s: np.ndarray
-    wait_road: np.ndarray
-    v_des: np.ndarray
-    heading0: np.ndarray
-    length: np.ndarray
-    width: np.ndarray
-    height: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.v_des)
+    def select(self, keep: np.ndarray) -> StaticObjects:
+        """The objects where ``keep``."""
+        return StaticObjects(**{k: v[keep] for k, v in vars(self).items()})
 
 
 def vehicle_sizes(rng: np.random.Generator, n: int, long_prob: float) -> tuple[np.ndarray, ...]:
@@ -245,382 +566,789 @@ def vehicle_sizes(rng: np.random.Generator, n: int, long_prob: float) -> tuple[n
     return length, width, height
 
 
-def _lane_y(lane: np.ndarray, w: float) -> np.ndarray:
-    return -(np.asarray(lane) + 0.5) * w
+def _connector(e: tuple[float, float, float], s: tuple[float, float, float],
+               radius_m: tuple[float, float]) -> Curve | None:
+    """A transition path from pose ``e`` (end of an inbound lane) to pose ``s`` (an exit lane)."""
+    d1 = np.array([np.cos(e[2]), np.sin(e[2])])
+    d2 = np.array([np.cos(s[2]), np.sin(s[2])])
+    gap = np.array([s[0] - e[0], s[1] - e[1]])
+    cross = d1[0] * d2[1] - d1[1] * d2[0]
+    if abs(cross) < np.sin(np.deg2rad(4.0)):
+        along = float(gap @ d1)
+        lateral = float(-d1[1] * gap[0] + d1[0] * gap[1])
+        if along < 2.0 or float(d1 @ d2) < 0:
+            return None
+        if abs(lateral) < 0.05:
+            return Curve.from_pieces(e[0], e[1], e[2], np.zeros(1), np.array([along]))
+        pts = np.array([[e[0], e[1]], [e[0], e[1]] + along / 3 * d1, [s[0], s[1]] - along / 3 * d2,
+                        [s[0], s[1]]])
+        curve, _ = rounded_polyline(pts, frac=1.0)
+    else:
+        t1 = (gap[0] * d2[1] - gap[1] * d2[0]) / cross
+        t2 = (d1[0] * gap[1] - d1[1] * gap[0]) / cross
+        if t1 < 0.5 or t2 < 0.5:
+            return None
+        x = np.array([e[0], e[1]]) + t1 * d1
+        curve, _ = rounded_polyline(np.array([[e[0], e[1]], x, [s[0], s[1]]]), frac=0.98,
+                                    radius_max_m=radius_m[1])
+    if curve.min_radius() < radius_m[0]:
+        return None
+    return curve
 
 
-def _fill_positions(rng: np.random.Generator, lo: float, hi: float, spacing: float,
-                    exclude: tuple[float, float]) -> np.ndarray:
-    """Along positions of vehicles in one lane between lo and hi, skipping an interval."""
+@dataclasses.dataclass(frozen=True)
+class Route:
+    """A path through the junction and where its parts begin."""
+
+    curve: Curve
+    s_stop: float
+    s_turn: float
+    s_exit: float
+    left: bool
+    exit_leg: int
+    exit_lane: int
+    lane_id: int
+    first_exit_piece: int
+
+
+class Router:
+    """Builds (and caches) lanes, connectors and routes of one road map."""
+
+    def __init__(self, roads: RoadMap, config: SimConfig) -> None:
+        self.roads = roads
+        self.config = config
+        self._conn: dict[tuple[int, int, int, int, float], Curve | None] = {}
+        self._route: dict[tuple[int, int, int, int, float], Route | None] = {}
+
+    def turn_delta(self, a: int, b: int) -> float:
+        """Heading change of going from leg ``a`` into leg ``b`` at the junction."""
+        r = self.roads
+        return float(_wrap(r.theta[b] - r.theta[a] - np.pi))
+
+    def connector(self, a: int, i: int, b: int, j: int, extra: float) -> Curve | None:
+        """The junction path from lane ``i`` of leg ``a`` to lane ``j`` of leg ``b``."""
+        key = (a, i, b, j, extra)
+        if key not in self._conn:
+            r = self.roads
+            inb = r.lane(a, True, r.lane_y(i) + extra)
+            out = r.lane(b, False, r.lane_y(j) + extra)
+            rad = self.config.turn_radius_m
+            self._conn[key] = _connector(inb.end_pose(), (float(out.x[0]), float(out.y[0]),
+                                                          float(out.h[0])), rad)
+        return self._conn[key]
+
+    def route(self, a: int, i: int, b: int, j: int, extra: float = 0.0) -> Route | None:
+        """The full path from the far end of lane ``i`` of leg ``a`` into lane ``j`` of leg ``b``."""
+        key = (a, i, b, j, extra)
+        if key not in self._route:
+            r = self.roads
+            conn = self.connector(a, i, b, j, extra)
+            if conn is None:
+                self._route[key] = None
+            else:
+                inb = r.lane(a, True, r.lane_y(i) + extra)
+                out = r.lane(b, False, r.lane_y(j) + extra)
+                curve = Curve.concat([inb, conn, out]).extended()
+                s_turn = inb.total
+                self._route[key] = Route(curve, s_turn - STOP_BACK_M, s_turn,
+                                         s_turn + conn.total, self.turn_delta(a, b) > np.deg2rad(40),
+                                         b, j, 8 * a + i if extra == 0.0 else -1,
+                                         len(inb.k) + len(conn.k))
+        return self._route[key]
+
+    def choose(self, rng: np.random.Generator, a: int, lane: int, want: int, extra: float = 0.0
+               ) -> Route | None:
+        """A route from lane ``lane`` of leg ``a``: ``want`` 0 straight, 1 right, 2 left.
+
+        Right turns leave from the rightmost lane into the rightmost exit lane, left turns from the
+        innermost into the innermost; a wish that the lane or the junction cannot serve falls
+        back to another exit.
+        """
+        r = self.roads
+        deltas = np.array([self.turn_delta(a, b) if b != a else np.nan for b in range(r.legs)])
+        kinds = np.where(np.isnan(deltas), -1,
+                         np.where(deltas < -np.deg2rad(40), 1,
+                                  np.where(deltas > np.deg2rad(40), 2, 0)))
+        nl = int(r.lanes[a])
+        order = [want] + [k for k in (0, 1, 2) if k != want]
+        for kind in order:
+            if kind == 1 and lane != nl - 1 and kind != order[-1]:
+                continue
+            if kind == 2 and lane != 0 and kind != order[-1]:
+                continue
+            cands = np.flatnonzero(kinds == kind)
+            rng.shuffle(cands)
+            for b in cands:
+                nb = int(r.lanes[b])
+                j = nb - 1 if kind == 1 else (0 if kind == 2 else min(lane, nb - 1))
+                route = self.route(a, lane, int(b), j, extra)
+                if route is not None:
+                    return route
+        return None
+
+
+def _draw_maneuver(rng: np.random.Generator, probs: tuple[float, float], n: int) -> np.ndarray:
+    r = rng.uniform(size=n)
+    return np.where(r < probs[0], 1, np.where(r < probs[0] + probs[1], 2, 0))
+
+
+def _spacing_positions(rng: np.random.Generator, lo: float, hi: float, spacing: float) -> np.ndarray:
+    """Arc lengths of vehicles in one lane between lo and hi (gamma gaps, >= 6 m)."""
+    if hi <= lo:
+        return np.zeros(0)
     n_max = int((hi - lo) / 6.0) + 2
     gaps = 6.0 + rng.gamma(2.0, max(spacing - 6.0, 1.0) / 2.0, size=n_max)
     u = lo + rng.uniform(0, spacing) + np.cumsum(gaps) - gaps[0]
-    u = u[u < hi]
-    return u[(u < exclude[0]) | (u > exclude[1])]
+    return u[u < hi]
 
 
-def moving_vehicles(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
-                    regions: np.ndarray) -> VehiclePaths:
-    """Lane-following vehicles on every approach, with turns and lane changes.
-
-    Args:
-        rng: random stream.
-        config: world configuration.
-        roads: road map.
-        regions: (4, 2) along-coordinate interval to fill, per approach.
-    """
-    spacing = rng.uniform(*config.moving_spacing_m)
-    appr_l, lane_l, u_l = [], [], []
-    for a in range(4):
-        road = a % 2
-        box = (float(roads.stop_along(np.array([a]))[0]) - 4.0, float(roads.curb_m[1 - road]) + 4.0)
-        for lane_index in range(int(roads.lanes[road])):
-            u = _fill_positions(rng, regions[a, 0], regions[a, 1], spacing, box)
-            appr_l.append(np.full(len(u), a))
-            lane_l.append(np.full(len(u), lane_index))
-            u_l.append(u)
-    approach = np.concatenate(appr_l).astype(np.int64)
-    lanes = np.concatenate(lane_l).astype(np.int64)
-    u0 = np.concatenate(u_l)
-    paths = _vehicle_paths(rng, config, roads, approach, lanes, u0, kind=KIND_CAR)
-    # drop vehicles that would overlap their predecessor in the lane (long vehicles)
-    order = np.lexsort((u0, lanes, approach))
-    keep = np.ones(len(u0), bool)
-    prev = -1
-    for k in order:
-        if prev >= 0 and approach[prev] == approach[k] and lanes[prev] == lanes[k] and (
-                u0[k] - u0[prev] < 0.5 * (paths.length[k] + paths.length[prev]) + 2.0):
-            keep[k] = False
-            continue
-        prev = k
-    return VehiclePaths(**{k: v[keep] for k, v in vars(paths).items()})
-
-
-def _vehicle_paths(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
-                   approach: np.ndarray, lane: np.ndarray, u0: np.ndarray, kind: int,
-                   maneuver: np.ndarray | None = None, lateral: np.ndarray | None = None
-                   ) -> VehiclePaths:
-    """Builds paths for vehicles at along ``u0`` in ``lane`` of ``approach``.
-
-    Args:
-        rng: random stream.
-        config: world configuration.
-        roads: road map.
-        approach: (N,) approach indices.
-        lane: (N,) lane indices (0 innermost).
-        u0: (N,) initial along coordinates.
-        kind: ``KIND_CAR`` or ``KIND_CYCLIST``.
-        maneuver: (N,) 0 straight, 1 right, 2 left (drawn when None).
-        lateral: (N,) extra constant lateral offset (cyclists ride near the curb).
-    """
-    n = len(u0)
-    w = roads.lane_width_m
-    road = approach % 2
-    nl = roads.lanes[road]
-    heading, d, nrm = roads.approach_axes(approach)
-    u_stop = roads.stop_along(approach)
-    before = u0 < u_stop - 3.0
-    if maneuver is None:
-        r = rng.uniform(size=n)
-        p_right, p_left = config.turn_probs
-        maneuver = np.where(r < p_right, 1, np.where(r < p_right + p_left, 2, 0))
-        # right turns from the rightmost lane, left turns from the leftmost one
-        maneuver = np.where((maneuver == 1) & (lane != nl - 1), 0, maneuver)
-        maneuver = np.where((maneuver == 2) & (lane != 0), 0, maneuver)
-    maneuver = np.where(before, maneuver, 0)
-    y_in = _lane_y(lane, w)
-    exit_road = 1 - road
-    exit_lanes = roads.lanes[exit_road]
-    curb_own = roads.curb_m[road]
-    radius = np.where(maneuver == 1, np.maximum(3.5, curb_own - np.abs(y_in) + 1.0),
-                      curb_own + np.abs(y_in))
-    i_out = np.where(maneuver == 1, exit_lanes - 1, 0)
-    along_arc = np.where(maneuver == 1, -(i_out + 0.5) * w - radius, (i_out + 0.5) * w - radius)
-    turning = (maneuver > 0) & (along_arc > u0 + 1.0)
-    maneuver = np.where(turning, maneuver, 0)
-    len0 = np.where(turning, along_arc - u0, FAR)
-    kappa = np.where(maneuver == 1, -1.0 / radius, np.where(maneuver == 2, 1.0 / radius, 0.0))
-    len1 = np.where(turning, radius * np.pi / 2, 0.0)
-    extra = np.zeros(n) if lateral is None else lateral
-    p0 = d * u0[:, None] + nrm * (y_in + extra)[:, None]
-    # lane changes: straight vehicles well before or after the intersection
-    dd = np.zeros(n)
-    s_c = np.zeros(n)
-    len_c = np.ones(n)
-    if kind == KIND_CAR:
-        lc = (maneuver == 0) & (rng.uniform(size=n) < config.lane_change_prob) & (nl > 1)
-        target = np.where(lane == 0, 1, np.where(lane == nl - 1, lane - 1,
-                                                 lane + rng.choice([-1, 1], size=n)))
-        dd = np.where(lc, _lane_y(target, w) - y_in, 0.0)
-        len_c = rng.uniform(35.0, 60.0, n)
-        s_c = rng.uniform(5.0, 120.0, n)
-        # keep the manoeuvre out of the intersection box
-        u_start, u_end = u0 + s_c, u0 + s_c + len_c
-        box_lo, box_hi = u_stop - 15.0, roads.curb_m[1 - road] + 5.0
-        clash = (u_end > box_lo) & (u_start < box_hi)
-        dd = np.where(clash, 0.0, dd)
+def _new_paths(rng: np.random.Generator, config: SimConfig, curves: list[Curve],
+               curve: np.ndarray, s_init: np.ndarray, kind: int) -> VehiclePaths:
+    """Vehicles with default dynamics on ``curves[curve]`` at ``s_init``."""
+    n = len(curve)
     length, width, height = vehicle_sizes(rng, n, config.long_vehicle_prob)
     if kind == KIND_CYCLIST:
         length = rng.uniform(1.6, 1.9, n)
         width = rng.uniform(0.55, 0.8, n)
         height = rng.uniform(1.6, 1.85, n)
-        v_des = rng.uniform(3.5, 7.0, n)
+        v_des = rng.uniform(*config.cyclist_speed_mps, size=n)
         a_max = rng.uniform(0.6, 1.0, n)
+        a_lat = rng.uniform(1.2, 2.0, n)
     else:
         v_des = rng.uniform(*config.vehicle_speed_mps, size=n) * np.where(length > 7, 0.85, 1.0)
         a_max = rng.uniform(1.2, 2.0, n) * np.where(length > 7, 0.6, 1.0)
-    v_turn = np.sqrt(rng.uniform(1.8, 2.8, n) * np.where(turning, radius, FAR))
-    s_stop = np.where(before, u_stop - u0, -FAR)
+        a_lat = rng.uniform(*config.turn_lateral_accel_mps2, size=n) * np.where(length > 7, 0.7, 1.0)
+    z = np.zeros(n)
     return VehiclePaths(
-        p0=p0, h0=heading, len0=len0, kappa=kappa, len1=len1,
-        d0=np.zeros(n), dd=dd, s_c=s_c, len_c=len_c,
-        s_init=np.zeros(n), v_init=v_des * rng.uniform(0.5, 1.0, n), v_des=v_des, v_turn=v_turn,
-        a_max=a_max, b_comf=rng.uniform(1.5, 2.5, n), headway_s=rng.uniform(1.0, 1.8, n),
-        gap_min_m=rng.uniform(1.5, 3.0, n), s_stop=s_stop, road=road.astype(np.int64),
-        approach=approach.astype(np.int64), go_step=np.zeros(n, np.int64),
-        length=length, width=width, height=height, kind=np.full(n, kind, np.int64),
-    )
+        curves=curves, curve=np.asarray(curve, np.int64), d0=z.copy(), dd=z.copy(), s_c=z.copy(),
+        len_c=np.ones(n), s_init=np.asarray(s_init, float), v_init=v_des * rng.uniform(0.5, 1.0, n),
+        v_des=v_des, a_lat=a_lat, a_max=a_max, b_comf=rng.uniform(1.5, 2.5, n),
+        headway_s=rng.uniform(1.0, 1.8, n), gap_min_m=rng.uniform(1.5, 3.0, n),
+        s_stop=np.full(n, -FAR), road=np.zeros(n, np.int64), approach=np.full(n, -1, np.int64),
+        oncoming=np.full(n, -1, np.int64), s_turn=np.full(n, -FAR),
+        go_step=np.zeros(n, np.int64), length=length, width=width, height=height,
+        kind=np.full(n, kind, np.int64), lane_id=np.full(n, -1, np.int64),
+        lc_curve=np.full(n, -1, np.int64), lc_first=np.zeros(n, np.int64))
 
 
-def ego_path(rng: np.random.Generator, config: SimConfig, roads: RoadMap, u0: float) -> VehiclePaths:
-    """The ego: eastbound on the main road, possibly turning at the intersection."""
-    lanes = int(roads.lanes[0])
-    r = rng.uniform()
-    maneuver = 0
-    if r < config.ego_turn_prob:
-        maneuver = 1 if rng.uniform() < 0.5 else 2
-    lane = lanes - 1 if maneuver == 1 else (0 if maneuver == 2 else int(rng.integers(lanes)))
-    path = _vehicle_paths(rng, config, roads, np.array([0]), np.array([lane]), np.array([u0]),
-                          kind=KIND_CAR, maneuver=np.array([maneuver]))
-    path.dd[:] = 0.0
-    path.v_des[:] = rng.uniform(*config.ego_speed_mps)
-    path.length[:], path.width[:], path.height[:] = 4.9, 1.95, 1.75
-    return path
+class _Builder:
+    """Collects vehicles on routes (curves are shared between vehicles of one route)."""
+
+    def __init__(self, router: Router) -> None:
+        self.router = router
+        self.curves: list[Curve] = []
+        self._ids: dict[int, int] = {}
+        self.rows: list[dict[str, float]] = []
+
+    def curve_id(self, curve: Curve) -> int:
+        key = id(curve)
+        if key not in self._ids:
+            self._ids[key] = len(self.curves)
+            self.curves.append(curve)
+        return self._ids[key]
+
+    def add_route(self, route: Route, a: int, s_init: float, **extra: float) -> None:
+        roads = self.router.roads
+        lane = int(route.lane_id)
+        self.rows.append(dict(curve=self.curve_id(route.curve), s_init=s_init, lane_id=lane,
+                              lc_first=route.first_exit_piece,
+                              s_stop=route.s_stop if s_init < route.s_stop - 0.5 else -FAR,
+                              road=roads.group[a], approach=a,
+                              oncoming=roads.opposite[a] if route.left else -1,
+                              s_turn=route.s_turn if route.left else -FAR,
+                              s_exit=route.s_exit, exit_leg=route.exit_leg,
+                              exit_lane=route.exit_lane, **extra))
+
+    def add_outbound(self, b: int, j: int, s_init: float, extra_y: float = 0.0,
+                     **extra: float) -> None:
+        roads = self.router.roads
+        key = ("outext", b, j, extra_y)
+        if key not in roads._cache:
+            roads._cache[key] = roads.lane(b, False, roads.lane_y(j) + extra_y).extended()
+        lane = 100 + 8 * b + j if extra_y == 0.0 else -1
+        self.rows.append(dict(curve=self.curve_id(roads._cache[key]), s_init=s_init, lane_id=lane,
+                              lc_first=0, s_stop=-FAR,
+                              road=0, approach=-1, oncoming=-1, s_turn=-FAR, s_exit=0.0,
+                              exit_leg=b, exit_lane=j, **extra))
+
+    def table(self) -> dict[str, np.ndarray]:
+        keys = ("curve", "s_init", "s_stop", "road", "approach", "oncoming", "s_turn", "s_exit",
+                "exit_leg", "exit_lane", "lane_id", "lc_first")
+        return {k: np.array([r[k] for r in self.rows], float) for k in keys}
 
 
-def cyclists(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
-             regions: np.ndarray) -> VehiclePaths:
-    """Cyclists riding near the curb in the rightmost lane, going straight."""
+def _finish(rng: np.random.Generator, config: SimConfig, b: _Builder, kind: int,
+            lane_change: bool) -> tuple[VehiclePaths, dict[str, np.ndarray]]:
+    t = b.table()
+    paths = _new_paths(rng, config, b.curves, t["curve"].astype(np.int64), t["s_init"], kind)
+    paths.s_stop = t["s_stop"]
+    paths.road = t["road"].astype(np.int64)
+    paths.approach = t["approach"].astype(np.int64)
+    paths.oncoming = t["oncoming"].astype(np.int64)
+    paths.s_turn = t["s_turn"]
+    paths.lane_id = t["lane_id"].astype(np.int64)
+    paths.lc_first = t["lc_first"].astype(np.int64)
+    if lane_change:
+        _lane_changes(rng, config, b.router.roads, paths, t)
+    return paths, t
+
+
+def _lane_changes(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
+                  paths: VehiclePaths, t: dict[str, np.ndarray],
+                  prob: float | None = None) -> None:
+    """Lane changes on the exit road (after the junction), to an adjacent lane."""
+    n = len(paths)
+    exit_lanes = roads.lanes[t["exit_leg"].astype(np.int64)]
+    lane = t["exit_lane"].astype(np.int64)
+    p = config.lane_change_prob if prob is None else prob
+    lc = (rng.uniform(size=n) < p) & (exit_lanes > 1)
+    target = np.where(lane == 0, 1, np.where(lane == exit_lanes - 1, lane - 1,
+                                             lane + rng.choice([-1, 1], size=n)))
+    start = np.maximum(t["s_exit"], paths.s_init) + rng.uniform(5.0, 120.0, n)
+    paths.dd = np.where(lc, (lane - target) * roads.lane_width_m, 0.0)
+    paths.s_c = start
+    paths.len_c = rng.uniform(35.0, 60.0, n)
+    ids: dict[tuple[int, int], int] = {}
+    for i in np.flatnonzero(lc):
+        key = (int(t["exit_leg"][i]), int(target[i]))
+        if key not in ids:
+            ids[key] = len(paths.curves)
+            paths.curves.append(roads.lane(key[0], False, roads.lane_y(key[1])).extended())
+        paths.lc_curve[i] = ids[key]
+
+
+def moving_vehicles(rng: np.random.Generator, config: SimConfig, router: Router) -> VehiclePaths:
+    """Lane-following vehicles on every lane of every leg, turning at the junction, changing lanes."""
+    roads = router.roads
+    spacing = rng.uniform(*config.moving_spacing_m)
+    b = _Builder(router)
+    for a in range(roads.legs):
+        for i in range(int(roads.lanes[a])):
+            inb = roads.lane(a, True, roads.lane_y(i))
+            # platoons and queues near the junction; upstream the arrival flow stays below the
+            # junction's capacity (denser filling jams every approach within a cycle)
+            near_lo = inb.total - STOP_BACK_M - NEAR_FILL_M
+            s0 = np.concatenate([
+                _spacing_positions(rng, 0.0, near_lo, UPSTREAM_SPACING_FACTOR * spacing),
+                _spacing_positions(rng, near_lo, inb.total - STOP_BACK_M - 3.0, spacing)])
+            want = _draw_maneuver(rng, config.turn_probs, len(s0))
+            for s, w in zip(s0, want, strict=True):
+                route = router.choose(rng, a, i, int(w))
+                if route is not None:
+                    b.add_route(route, a, float(s))
+        for j in range(int(roads.lanes[a])):
+            out = roads.lane(a, False, roads.lane_y(j))
+            for s in _spacing_positions(rng, 4.0, min(out.total, PED_REACH_M + 40.0), spacing):
+                b.add_outbound(a, j, float(s))
+    paths, _ = _finish(rng, config, b, KIND_CAR, lane_change=True)
+    return _drop_overlaps(paths)
+
+
+def _drop_overlaps(paths: VehiclePaths) -> VehiclePaths:
+    """Drops vehicles that start overlapping their predecessor on the same curve."""
+    order = np.lexsort((paths.s_init, paths.curve))
+    keep = np.ones(len(paths), bool)
+    prev = -1
+    for k in order:
+        if prev >= 0 and paths.curve[prev] == paths.curve[k] and (
+                paths.s_init[k] - paths.s_init[prev]
+                < 0.5 * (paths.length[k] + paths.length[prev]) + 2.0):
+            keep[k] = False
+            continue
+        prev = k
+    return paths.select(keep)
+
+
+def ego_path(rng: np.random.Generator, config: SimConfig, router: Router, before_m: float,
+             ego_v: float) -> tuple[VehiclePaths, int]:
+    """The ego: on a random leg toward the junction, turning at it with ``ego_turn_prob``.
+
+    Args:
+        rng: random stream.
+        config: world configuration.
+        router: routes of the map.
+        before_m: distance of the ego's front before the stop line at the start of the burn-in
+            (negative: past it).
+        ego_v: desired speed.
+
+    Returns:
+        The ego's path and the leg it comes from.
+
+    Raises:
+        InputError: when no leg offers a drivable route.
+    """
+    roads = router.roads
+    legs = rng.permutation(roads.legs)
+    want = 0
+    if rng.uniform() < config.ego_turn_prob:
+        want = 1 if rng.uniform() < 0.5 else 2
+    for a in legs:
+        nl = int(roads.lanes[a])
+        lane = nl - 1 if want == 1 else (0 if want == 2 else int(rng.integers(nl)))
+        route = router.choose(rng, int(a), lane, want)
+        if route is None:
+            continue
+        b = _Builder(router)
+        s_init = float(np.clip(route.s_stop - before_m - 2.5, 5.0, route.curve.total - 10.0))
+        b.add_route(route, int(a), s_init)
+        paths, t = _finish(rng, config, b, KIND_CAR, lane_change=False)
+        _lane_changes(rng, config, roads, paths, t, prob=config.ego_lane_change_prob)
+        paths.v_des[:] = ego_v
+        paths.v_init[:] = 0.8 * ego_v
+        paths.length[:], paths.width[:], paths.height[:] = 4.9, 1.95, 1.75
+        paths.a_lat[:] = rng.uniform(*config.turn_lateral_accel_mps2)
+        return paths, int(a)
+    raise InputError("no drivable route through the junction for the ego; check turn_radius_m "
+                     "and leg_angle_jitter_deg", column="turn_radius_m")
+
+
+def cyclists(rng: np.random.Generator, config: SimConfig, router: Router) -> VehiclePaths:
+    """Cyclists near the right edge of the rightmost lane, turning at the junction like traffic."""
+    roads = router.roads
     n = int(rng.integers(config.cyclists[0], config.cyclists[1] + 1))
-    approach = rng.choice(np.array([0, 0, 2, 2, 1, 3]), size=n)
-    lo, hi = regions[approach, 0], regions[approach, 1]
-    u0 = rng.uniform(lo, lo + 0.6 * (hi - lo))
-    u_stop = roads.stop_along(approach)
-    u0 = np.where(np.abs(u0 - u_stop) < 25, u_stop - 25.0 - rng.uniform(0, 30, n), u0)
-    lane = roads.lanes[approach % 2] - 1
-    lateral = -np.full(n, 0.5 * roads.lane_width_m - 0.3)  # right edge of the lane
-    return _vehicle_paths(rng, config, roads, approach, lane, u0, kind=KIND_CYCLIST,
-                          maneuver=np.zeros(n, np.int64), lateral=lateral)
+    lateral = -(0.5 * roads.lane_width_m - 0.3)  # the right edge of the lane
+    b = _Builder(router)
+    for _ in range(n):
+        a = int(rng.integers(roads.legs))
+        nl = int(roads.lanes[a])
+        if rng.uniform() < 0.6:
+            route = router.choose(rng, a, nl - 1, int(_draw_maneuver(rng, config.turn_probs, 1)[0]),
+                                  extra=lateral)
+            if route is None:
+                continue
+            s0 = route.s_turn - rng.uniform(25.0, 160.0)
+            b.add_route(route, a, float(max(s0, 0.0)))
+        else:
+            b.add_outbound(a, nl - 1, float(rng.uniform(5.0, 200.0)), extra_y=lateral)
+    paths, _ = _finish(rng, config, b, KIND_CYCLIST, lane_change=False)
+    return _drop_overlaps(paths)
 
 
-def parked_vehicles(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
-                    x_range: tuple[float, float], y_range: tuple[float, float],
-                    lot_x_range: tuple[float, float]) -> StaticObjects:
-    """Vehicles parked along every curb (and in parking lots beside the main road)."""
+# --- parked vehicles -----------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class _Curbside:
+    """Parked vehicles along the parking lanes, with where they stand on their direction."""
+
+    leg: np.ndarray
+    inbound: np.ndarray
+    s_park: np.ndarray  # arc length along the parking-lane curve
+    forward: np.ndarray
+
+
+def parked_vehicles(rng: np.random.Generator, config: SimConfig, roads: RoadMap
+                    ) -> tuple[StaticObjects, _Curbside]:
+    """Vehicles parked along every curb (driveway gaps, 5 % against the traffic) and in lots."""
     occupancy = rng.uniform(*config.parking_occupancy)
     xs, hs, ls, ws, hts = [], [], [], [], []
-    for road in (0, 1):
-        lo, hi = (x_range if road == 0 else y_range)
-        clear = roads.curb_m[1 - road] + roads.sidewalk_m + 6.0  # no parking near the junction
-        lat = roads.half_width_m[road] + 0.5 * config.parking_width_m
-        for side in (-1.0, 1.0):
-            n_max = int((hi - lo) / 4.0) + 2
+    legs, inb, s_p, fwd = [], [], [], []
+    for a in range(roads.legs):
+        y_park = -(roads.half_width_m[a] + 0.5 * config.parking_width_m)
+        for inbound in (True, False):
+            curve = roads.lane(a, inbound, y_park)
+            hi = min(curve.total, LEG_LENGTH_M)
+            n_max = int(hi / 4.0) + 2
             length, width, height = vehicle_sizes(rng, n_max, config.long_vehicle_prob * 0.5)
             spot = length + rng.uniform(0.8, 2.8, n_max)
-            along = lo + np.cumsum(spot) - spot / 2
-            keep = (along < hi) & (np.abs(along) > clear) & (rng.uniform(size=n_max) < occupancy)
-            # driveways: short gaps without cars
-            keep &= np.sin(along / rng.uniform(25, 60) + rng.uniform(0, 6.3)) < 0.85
+            along = np.cumsum(spot) - spot / 2
+            clear_lo, clear_hi = (0.0, curve.total - STOP_BACK_M - 8.0) if inbound else (8.0, FAR)
+            keep = ((along < hi) & (along > clear_lo) & (along < clear_hi)
+                    & (rng.uniform(size=n_max) < occupancy))
+            keep &= np.sin(along / rng.uniform(25, 60) + rng.uniform(0, 6.3)) < 0.85  # driveways
             k = int(keep.sum())
             along = along[keep]
-            lat_k = side * (lat + rng.normal(0, 0.15, k))
-            # park in the direction of the adjacent traffic (right-hand traffic), mostly
-            forward = (side < 0) == (rng.uniform(size=k) < 0.95)
-            base = 0.0 if road == 0 else np.pi / 2
-            heading = base + np.where(forward, 0.0, np.pi) + rng.normal(0, 0.03, k)
-            xy = np.stack([along, lat_k], 1) if road == 0 else np.stack([lat_k, along], 1)
-            xs.append(xy)
-            hs.append(heading)
+            x, y, h = curve.pose_at(along)
+            lat = rng.normal(0, 0.15, k)
+            forward = rng.uniform(size=k) < 0.95
+            xs.append(np.stack([x - lat * np.sin(h), y + lat * np.cos(h)], 1))
+            hs.append(h + np.where(forward, 0.0, np.pi) + rng.normal(0, 0.03, k))
             ls.append(length[keep])
             ws.append(width[keep])
             hts.append(height[keep])
-    # parking lots beside the main road, behind the sidewalk
-    for side in (-1.0, 1.0):
-        if rng.uniform() >= config.parking_lot_prob:
-            continue
-        x_lo = rng.uniform(*lot_x_range)
-        x_len = rng.uniform(30.0, 80.0)
-        depth_rows = int(rng.integers(1, 4))
-        y0 = roads.curb_m[0] + roads.sidewalk_m + rng.uniform(2.0, 6.0)
-        occ = rng.uniform(0.3, 0.8)
-        for row in range(depth_rows):
-            n_st = int(x_len / 2.7)
-            stall_x = x_lo + 1.35 + 2.7 * np.arange(n_st)
-            for half in (0, 1):
-                y = y0 + row * 18.0 + half * 5.6 + 2.8
-                keep = (rng.uniform(size=n_st) < occ) & (np.abs(stall_x) > roads.curb_m[1] + 8)
-                k = int(keep.sum())
-                length, width, height = vehicle_sizes(rng, k, 0.0)
-                xs.append(np.stack([stall_x[keep] + rng.normal(0, 0.1, k),
-                                    side * (y + rng.normal(0, 0.2, k))], 1))
-                face = rng.uniform(size=k) < 0.5
-                hs.append(np.where(face, np.pi / 2, -np.pi / 2) + rng.normal(0, 0.05, k))
-                ls.append(length)
-                ws.append(width)
-                hts.append(height)
-    return StaticObjects(xy=np.concatenate(xs).reshape(-1, 2), heading=np.concatenate(hs),
+            legs.append(np.full(k, a))
+            inb.append(np.full(k, inbound))
+            s_p.append(along)
+            fwd.append(forward)
+    curbside = _Curbside(np.concatenate(legs), np.concatenate(inb), np.concatenate(s_p),
+                         np.concatenate(fwd))
+    n_curb = len(curbside.leg)
+    for a in range(roads.legs):
+        for side in (-1.0, 1.0):
+            if rng.uniform() < config.parking_lot_prob:
+                lot = _parking_lot(rng, roads, a, side)
+                if lot is not None:
+                    xs.append(lot[0])
+                    hs.append(lot[1])
+                    m = len(lot[1])
+                    length, width, height = vehicle_sizes(rng, m, 0.0)
+                    ls.append(length)
+                    ws.append(width)
+                    hts.append(height)
+    objs = StaticObjects(xy=np.concatenate(xs).reshape(-1, 2), heading=np.concatenate(hs),
                          length=np.concatenate(ls), width=np.concatenate(ws),
                          height=np.concatenate(hts))
+    assert n_curb <= len(objs)
+    return objs, curbside
 
 
-def pullouts(rng: np.random.Generator, config: SimConfig, roads: RoadMap, parked: StaticObjects,
-             x_window: tuple[float, float], burn_steps: int, steps: int
+def _parking_lot(rng: np.random.Generator, roads: RoadMap, a: int, side: float
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vehicles in a lot behind a sidewalk: rows of perpendicular or angled bays."""
+    curve = roads.direction(a, False)
+    station = rng.uniform(20.0, 220.0)
+    x, y, h = (float(v[0]) for v in curve.pose_at(np.array([station])))
+    u = np.array([np.cos(h), np.sin(h)])
+    n_out = side * np.array([-np.sin(h), np.cos(h)])
+    origin = np.array([x, y]) + n_out * (roads.curb_m[a] + roads.sidewalk_m + rng.uniform(2.0, 6.0))
+    angle = float(rng.choice(np.array([90.0, 90.0, 60.0, 45.0])))
+    alpha = np.deg2rad(angle)
+    pitch = 2.7 / np.sin(alpha)
+    depth = 4.8 * np.sin(alpha) + 1.0 * np.cos(alpha)
+    lot_len = rng.uniform(30.0, 80.0)
+    rows = int(rng.integers(1, 4))
+    occ = rng.uniform(0.3, 0.8)
+    lean = rng.choice(np.array([-1.0, 1.0]))
+    n_st = int(lot_len / pitch)
+    along = pitch * (np.arange(n_st) + 0.5)
+    pts, heads = [], []
+    h_out = np.arctan2(n_out[1], n_out[0])
+    for row in range(rows):
+        for half in (0, 1):
+            depth_c = row * (2 * depth + 6.5) + half * (depth + 6.5) + 0.5 * depth
+            keep = rng.uniform(size=n_st) < occ
+            k = int(keep.sum())
+            p = (origin[None] + along[keep, None] * u[None] + depth_c * n_out[None]
+                 + rng.normal(0, 0.1, (k, 2)))
+            if angle == 90.0:
+                head = h_out + np.where(rng.uniform(size=k) < 0.5, 0.0, np.pi)
+            else:
+                head = np.full(k, h_out + lean * (0.5 * np.pi - alpha) + (np.pi if half else 0.0))
+            pts.append(p)
+            heads.append(head + rng.normal(0, 0.04, k))
+    xy = np.concatenate(pts).reshape(-1, 2)
+    if len(xy) == 0:
+        return None
+    # a bend may bring a road close to the lot: keep the lot off every road
+    for b in range(roads.legs):
+        c = roads.centre[b]
+        sx, sy, _ = c.pose_at(np.arange(0.0, c.total, 4.0))
+        dist = np.hypot(xy[:, None, 0] - sx[None], xy[:, None, 1] - sy[None]).min(axis=1)
+        if np.any(dist < roads.curb_m[b] + roads.sidewalk_m + 2.0):
+            return None
+    return xy, wrap_heading(np.concatenate(heads))
+
+
+def wrap_heading(h: np.ndarray) -> np.ndarray:
+    """Wraps angles to [-pi, pi)."""
+    return _wrap(h)
+
+
+def pullouts(rng: np.random.Generator, config: SimConfig, router: Router, parked: StaticObjects,
+             curbside: _Curbside, window: list[tuple[int, bool, float, float]], burn_steps: int,
+             steps: int, count: int | None = None, go_late: bool = False
              ) -> tuple[VehiclePaths, np.ndarray]:
-    """Turns a few parked cars on the main road into vehicles that pull out into traffic.
+    """Turns a few parked cars into vehicles that pull out into the adjacent lane.
+
+    Args:
+        rng: random stream.
+        config: world configuration.
+        router: routes of the map.
+        parked: the parked vehicles (curb parking first).
+        curbside: where the curb-parked ones stand.
+        burn_steps: steps of the burn-in.
+        steps: recorded steps.
+        window: (leg, inbound, lo, hi) arc-length windows of parking-lane curves to draw from.
+        count: number to draw (default: ``config.pullouts``).
+        go_late: start moving anywhere up to 1.2 x the segment (a parked ego may never leave).
 
     Returns:
         The pull-out vehicles and the indices of the parked vehicles they replace.
     """
-    lat = roads.half_width_m[0] + 0.5 * config.parking_width_m
-    x, y = parked.xy[:, 0], parked.xy[:, 1]
-    forward_east = (np.abs(y + lat) < 0.6) & (np.cos(parked.heading) > 0.9)
-    forward_west = (np.abs(y - lat) < 0.6) & (np.cos(parked.heading) < -0.9)
-    ok = (forward_east | forward_west) & (x > x_window[0]) & (x < x_window[1]) & (parked.length < 7)
-    # room to steer out: no parked vehicle within 7 m ahead in the same parking lane
-    direction = np.where(forward_east, 1.0, -1.0)
-    ahead = direction[:, None] * (x[None, :] - x[:, None])
-    bumper = ahead - 0.5 * (parked.length[:, None] + parked.length[None, :])
-    same_lane = np.abs(y[None, :] - y[:, None]) < 1.2
-    blocked = (same_lane & (ahead > 0) & (bumper < 7.0)).any(axis=1)
+    roads = router.roads
+    n_curb = len(curbside.leg)
+    ok = np.zeros(n_curb, bool)
+    for leg, inbound, lo, hi in window:
+        ok |= ((curbside.leg == leg) & (curbside.inbound == inbound) & (curbside.s_park > lo)
+               & (curbside.s_park < hi))
+    ok &= curbside.forward & (parked.length[:n_curb] < 7)
+    # room to steer out: nothing parked within 7 m ahead on the same parking lane
+    same = ((curbside.leg[:, None] == curbside.leg[None]) & (curbside.inbound[:, None]
+                                                            == curbside.inbound[None]))
+    ahead = curbside.s_park[None, :] - curbside.s_park[:, None]
+    bumper = ahead - 0.5 * (parked.length[:n_curb, None] + parked.length[None, :n_curb])
+    blocked = (same & (ahead > 0) & (bumper < 7.0)).any(axis=1)
     cand = np.flatnonzero(ok & ~blocked)
-    k = min(len(cand), int(rng.integers(config.pullouts[0], config.pullouts[1] + 1)))
+    want = int(rng.integers(config.pullouts[0], config.pullouts[1] + 1)) if count is None else count
+    k = min(len(cand), want)
     if k == 0:
         return _empty_paths(), np.zeros(0, np.int64)
     idx = np.sort(rng.choice(cand, size=k, replace=False))
-    approach = np.where(forward_east[idx], 0, 2)
-    u0 = np.where(approach == 0, x[idx], -x[idx])
-    lane = np.full(k, int(roads.lanes[0]) - 1)
-    paths = _vehicle_paths(rng, config, roads, approach, lane, u0, kind=KIND_CAR,
-                           maneuver=np.zeros(k, np.int64))
-    y_lane = _lane_y(lane, roads.lane_width_m)
-    paths.d0[:] = -lat - y_lane  # lateral offset of the parking spot from the lane centre
-    paths.dd[:] = -paths.d0
-    paths.s_c[:] = 0.5
-    paths.len_c[:] = rng.uniform(8.0, 11.0, k)
+    b = _Builder(router)
+    y_park = -(roads.half_width_m + 0.5 * config.parking_width_m)
+    d0, used = [], []
+    for p in idx:
+        a = int(curbside.leg[p])
+        nl = int(roads.lanes[a])
+        y_lane = roads.lane_y(nl - 1)
+        park = roads.lane(a, bool(curbside.inbound[p]), float(y_park[a]))
+        s_lane = _map_offset_s(park, float(y_park[a]), y_lane, float(curbside.s_park[p]))
+        if curbside.inbound[p]:
+            route = router.choose(rng, a, nl - 1, int(_draw_maneuver(rng, config.turn_probs, 1)[0]))
+            if route is None:
+                continue
+            b.add_route(route, a, s_lane)
+        else:
+            b.add_outbound(a, nl - 1, s_lane)
+        d0.append(float(y_park[a]) - y_lane)
+        used.append(p)
+    if not b.rows:
+        return _empty_paths(), np.zeros(0, np.int64)
+    paths, _ = _finish(rng, config, b, KIND_CAR, lane_change=False)
+    m = len(paths)
+    idx = np.array(used, np.int64)
+    paths.d0 = np.array(d0)
+    paths.dd = -paths.d0
+    paths.s_c = paths.s_init + 0.5
+    paths.len_c = rng.uniform(12.0, 16.0, m)
     paths.v_init[:] = 0.0
     paths.length[:], paths.width[:], paths.height[:] = (parked.length[idx], parked.width[idx],
                                                         parked.height[idx])
-    paths.go_step[:] = burn_steps + rng.integers(0, max(1, int(0.7 * steps)), k)
+    span = 1.2 if go_late else 0.7
+    paths.go_step[:] = burn_steps + rng.integers(0, max(1, int(span * steps)), m)
     return paths, idx
+
+
+def _map_offset_s(curve_from: Curve, y_from: float, y_to: float, s: float) -> float:
+    """Arc length on the parallel at ``y_to`` of the point at ``s`` on the parallel at ``y_from``."""
+    st = curve_from.starts
+    j = int(np.clip(np.searchsorted(st, s, side="right") - 1, 0, len(st) - 1))
+    # both are parallels of one centre line with curvature k0: k = k0 / (1 - k0 y)
+    k = curve_from.k
+    k0 = k / (1.0 + k * y_from)
+    ratio = (1.0 - k0 * y_to) / (1.0 - k0 * y_from)
+    lengths_to = curve_from.length * ratio
+    return float(lengths_to[:j].sum() + (s - st[j]) * ratio[j])
 
 
 def _empty_paths() -> VehiclePaths:
     z = np.zeros(0)
     zi = np.zeros(0, np.int64)
-    return VehiclePaths(p0=np.zeros((0, 2)), h0=z, len0=z, kappa=z, len1=z, d0=z, dd=z, s_c=z,
-                        len_c=z, s_init=z, v_init=z, v_des=z, v_turn=z, a_max=z, b_comf=z,
-                        headway_s=z, gap_min_m=z, s_stop=z, road=zi, approach=zi, go_step=zi,
-                        length=z, width=z, height=z, kind=zi)
+    return VehiclePaths(curves=[], curve=zi, d0=z, dd=z, s_c=z, len_c=z, s_init=z, v_init=z,
+                        v_des=z, a_lat=z, a_max=z, b_comf=z, headway_s=z, gap_min_m=z, s_stop=z,
+                        road=zi, approach=zi, oncoming=zi, s_turn=z, go_step=zi, length=z, width=z,
+                        height=z, kind=zi, lane_id=zi, lc_curve=zi, lc_first=zi)
 
 
-def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap,
-            x_range: tuple[float, float], y_range: tuple[float, float]) -> Walkers:
-    """Pedestrians on the sidewalks: standing, walking (with stops), crossing, jaywalking; some in groups."""
+# --- pedestrians ---------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Walkers:
+    """P pedestrians walking curves with stops (see ``agents.simulate_walkers``).
+
+    Attributes:
+        curves: distinct walk curves; pedestrian ``p`` walks ``curves[curve[p]]``.
+        curve: (P,) index into ``curves``.
+        d0: (P,) constant lateral offset from the curve (group members walk side by side).
+        stop_s: (P, K) arc lengths where the pedestrian stops (the last used one is the end).
+        dwell_s: (P, K) wait at each stop before leaving it (``FAR``: stays).
+        wait_group: (P, K) signal group whose red the pedestrian waits for before leaving a stop
+            (the crossed leg's group; -1: none).
+        cross_m: (P, K) length of the crossing after a stop (it needs that walk time of green
+            left, plus 2 s).
+        v_des: (P,) preferred speed. speed_factor: (S, P) slowly varying share of it per step.
+        a_up: (P,) acceleration. b_down: (P,) comfortable deceleration.
+        length, width, height: (P,) box sizes.
+    """
+
+    curves: list[Curve]
+    curve: np.ndarray
+    d0: np.ndarray
+    stop_s: np.ndarray
+    dwell_s: np.ndarray
+    wait_group: np.ndarray
+    cross_m: np.ndarray
+    v_des: np.ndarray
+    speed_factor: np.ndarray
+    a_up: np.ndarray
+    b_down: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    height: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.v_des)
+
+
+_K_STOPS = 4
+
+
+def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap, steps: int) -> Walkers:
+    """Pedestrians on the sidewalks.
+
+    Standing, walking (changing speed, stopping), crossing at the crosswalks (waiting for the walk
+    signal), jaywalking; some in groups. ``steps`` is the number of simulated steps (the speed
+    schedule).
+    """
     sw = roads.sidewalk_m
     density = rng.uniform(*config.pedestrians_per_100m) / 100.0
-    k_max = 4
-    wps, nwp, dwell, wait, vdes, head0 = [], [], [], [], [], []
-    for road in (0, 1):
-        lo, hi = (x_range if road == 0 else y_range)
+    curves: list[Curve] = []
+    rows: list[tuple[int, list[float], list[float], list[int], list[float], float]] = []
+    walk_len_s = config.frames * config.dt_s + 20.0
+    for a in range(roads.legs):
+        centre = roads.direction(a, False)
+        curb = float(roads.curb_m[a])
+        hi = min(centre.total, PED_REACH_M)
         for side in (-1.0, 1.0):
-            n = int(rng.poisson(density * (hi - lo)))
-            along = rng.uniform(lo, hi, n)
-            v = rng.uniform(0.9, 1.7, n)
-            direction = rng.choice([-1.0, 1.0], size=n)
-            standing = rng.uniform(size=n) < config.standing_frac
-            # sidewalk "lanes": standing people near the curb or the buildings, walkers keep
-            # to one half by direction (so that they rarely walk through each other)
-            u_lane = rng.uniform(size=n)
-            walk_off = np.where(direction * side > 0, 0.3 + 0.2 * u_lane, 0.5 + 0.2 * u_lane)
-            stand_off = np.where(u_lane < 0.5, 0.05 + 0.1 * u_lane, 0.85 + 0.1 * u_lane)
-            lat = side * (roads.curb_m[road] + sw * np.where(standing, stand_off, walk_off))
-            r = rng.uniform(size=n)
-            crossing = ~standing & (r < config.crossing_frac)
-            jaywalk = ~standing & ~crossing & (r < config.crossing_frac + config.jaywalk_frac)
-            # crossing pedestrians walk toward the junction from within 60 m of it
-            along = np.where(crossing, -direction * rng.uniform(roads.curb_m[1 - road] + 2, 60, n),
-                             along)
-            p = np.zeros((n, k_max, 2))
-            cnt = np.ones(n, np.int64)
-            dw = np.zeros((n, k_max))
-            wr = np.full((n, k_max), -1, np.int64)
-            walk_len = v * (config.frames * config.dt_s + 20.0)
-            # plain walkers: two legs with a stop in the middle sometimes
-            mid = along + direction * walk_len * rng.uniform(0.2, 0.8, n)
-            end = along + direction * walk_len
-            a_pts = np.stack([along, mid, end], 1)
-            dw_mid = np.where(rng.uniform(size=n) < 0.35, rng.uniform(1.0, 8.0, n), 0.0)
-            # crossing: to the curb of the crossed road, across, then on
-            curb_o = roads.curb_m[1 - road]
-            # they wait spread over the sidewalk and up to 3 m back from the curb
-            lat = np.where(crossing, side * (roads.curb_m[road] + sw * rng.uniform(0.1, 0.9, n)), lat)
-            c_pts = np.stack([along, -direction * (curb_o + rng.uniform(0.2, 3.0, n)),
-                              direction * curb_o,
-                              direction * (curb_o + walk_len)], 1)
-            for j in range(n):
-                if standing[j]:
-                    p[j, 0] = _road_point(road, along[j], lat[j])
-                elif crossing[j]:
-                    for q in range(4):
-                        p[j, q] = _road_point(road, c_pts[j, q], lat[j])
-                    cnt[j] = 4
-                    wr[j, 1] = 1 - road
-                    dw[j, 1] = 0.5
-                elif jaywalk[j]:
-                    far = -np.sign(lat[j]) * (roads.curb_m[road] + 1.0)
-                    cross_at = along[j] + direction[j] * rng.uniform(3, 20)
-                    p[j, 0] = _road_point(road, along[j], lat[j])
-                    p[j, 1] = _road_point(road, cross_at, np.sign(lat[j]) * (roads.curb_m[road] - 0.3))
-                    p[j, 2] = _road_point(road, cross_at, far)
-                    p[j, 3] = _road_point(road, cross_at + direction[j] * walk_len[j], far
-                                          + np.sign(far) * 1.0)
-                    cnt[j] = 4
-                    dw[j, 1] = rng.uniform(0.5, 4.0)
+            n = int(rng.poisson(density * hi))
+            for _ in range(n):
+                v = rng.uniform(0.9, 1.7)
+                r = rng.uniform()
+                toward = rng.uniform() < 0.5
+                if r < config.standing_frac:
+                    sta = rng.uniform(0.0, hi)
+                    off = curb + sw * (rng.uniform(0.05, 0.15) if rng.uniform() < 0.5
+                                       else rng.uniform(0.85, 0.95))
+                    x, y, h = centre.pose_at(np.array([sta]))
+                    px = float(x[0] - side * off * np.sin(h[0]))
+                    py = float(y[0] + side * off * np.cos(h[0]))
+                    head = rng.uniform(-np.pi, np.pi)
+                    curves.append(Curve.from_pieces(px, py, head, np.zeros(1), np.array([0.5])))
+                    rows.append((len(curves) - 1, [0.0], [FAR], [-1], [0.0], v))
+                    continue
+                r -= config.standing_frac
+                rest = 1.0 - config.standing_frac
+                crossing = r < config.crossing_frac * rest
+                jaywalk = not crossing and r < (config.crossing_frac + config.jaywalk_frac) * rest
+                # sidewalk "lanes" by direction (so that walkers rarely walk through each other)
+                dir_sign = -1.0 if toward else 1.0
+                lane_frac = (0.3 + 0.2 * rng.uniform()) if dir_sign * side > 0 else (
+                    0.5 + 0.2 * rng.uniform())
+                off = curb + sw * lane_frac
+                if crossing:
+                    sta = rng.uniform(CROSSWALK_M + 6.0, 60.0)
+                    built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s,
+                                           roads.group[a], jay=False)
+                elif jaywalk:
+                    sta = rng.uniform(20.0, hi)
+                    cross_at = sta + dir_sign * rng.uniform(5.0, 20.0)
+                    built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s,
+                                           -1, jay=True, cross_at=cross_at)
                 else:
-                    for q in range(3):
-                        p[j, q] = _road_point(road, a_pts[j, q], lat[j])
-                    cnt[j] = 3
-                    dw[j, 1] = dw_mid[j]
-            dw[:, 0] = np.where(standing, 0.0, rng.exponential(2.0, n))
-            heading = rng.uniform(-np.pi, np.pi, n)
-            wps.append(p)
-            nwp.append(cnt)
-            dwell.append(dw)
-            wait.append(wr)
-            vdes.append(v)
-            head0.append(heading)
-    wp = np.concatenate(wps)
-    nw = np.concatenate(nwp)
-    dwl = np.concatenate(dwell)
-    wt = np.concatenate(wait)
-    vd = np.concatenate(vdes)
-    h0 = np.concatenate(head0)
-    # groups: copies walking side by side (same timing, shifted by ~0.7 m)
-    g = np.flatnonzero(rng.uniform(size=len(vd)) < config.group_prob)
-    if len(g):
-        offset = rng.normal(0, 0.5, (len(g), 2))
-        offset += 1.0 * offset / np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-6)
-        wp = np.concatenate([wp, wp[g] + offset[:, None, :]])
-        nw = np.concatenate([nw, nw[g]])
-        dwl = np.concatenate([dwl, dwl[g]])
-        wt = np.concatenate([wt, wt[g]])
-        vd = np.concatenate([vd, vd[g]])
-        h0 = np.concatenate([h0, h0[g] + rng.normal(0, 0.3, len(g))])
-    m = len(vd)
-    return Walkers(waypoints=wp, num_waypoints=nw, dwell_s=dwl, wait_road=wt, v_des=vd,
-                   heading0=h0, length=rng.uniform(0.45, 1.0, m), width=rng.uniform(0.45, 0.9, m),
+                    sta = rng.uniform(0.0, hi)
+                    built = _sidewalk_walk(rng, centre, side, sta, dir_sign, off, v * walk_len_s)
+                if built is None:
+                    continue
+                curve, stops, dwell, wait, cross = built
+                curves.append(curve)
+                rows.append((len(curves) - 1, stops, dwell, wait, cross, v))
+    p = len(rows)
+    stop_s = np.full((p, _K_STOPS), FAR)
+    dwell_s = np.full((p, _K_STOPS), FAR)
+    wait_g = np.full((p, _K_STOPS), -1, np.int64)
+    cross_s = np.zeros((p, _K_STOPS))
+    for q, (_, st, dw, wg, cr, _) in enumerate(rows):
+        m = len(st)
+        stop_s[q, :m], dwell_s[q, :m], wait_g[q, :m], cross_s[q, :m] = st, dw, wg, cr
+    curve_idx = np.array([r[0] for r in rows], np.int64)
+    v_des = np.array([r[5] for r in rows])
+    d0 = np.zeros(p)
+    # groups: copies walking side by side (same timing, ~0.7 m beside)
+    g = np.flatnonzero(rng.uniform(size=p) < config.group_prob)
+    side_off = rng.choice(np.array([-1.0, 1.0]), len(g)) * rng.uniform(0.6, 0.8, len(g))
+    ok = np.array([float(np.min(1.0 - curves[curve_idx[q]].k * o)) > 0.35
+                   for q, o in zip(g, side_off, strict=True)], bool).reshape(-1)
+    g, side_off = g[ok], side_off[ok]
+    # each group member walks an exact parallel of the leader's walk (no lateral offset, so its
+    # speed stays smooth through the curvature steps of corners)
+    member_curve = []
+    for q, o in zip(g, side_off, strict=True):
+        curves.append(curves[curve_idx[q]].offset(float(o)))
+        member_curve.append(len(curves) - 1)
+    idx = np.concatenate([np.arange(p), g]).astype(np.int64)
+    curve_idx = np.concatenate([curve_idx, np.array(member_curve, np.int64)])
+    d0 = np.zeros(len(idx))
+    m = len(idx)
+    # preferred speed changes at random times (mean 2 s) by a factor in config.pedestrian_speed_factor
+    n_chg = 2 + int(steps * config.dt_s / 2.0 * 2)
+    factors = rng.uniform(*config.pedestrian_speed_factor, size=(n_chg, p))
+    factors[0] = 1.0
+    count = np.minimum(np.cumsum(rng.uniform(size=(steps, p)) < config.dt_s / 2.0, axis=0),
+                       n_chg - 1)
+    speed_factor = np.take_along_axis(factors, count, axis=0)
+    return Walkers(curves=curves, curve=curve_idx, d0=d0, stop_s=stop_s[idx],
+                   dwell_s=dwell_s[idx], wait_group=wait_g[idx], cross_m=cross_s[idx],
+                   v_des=v_des[idx], speed_factor=np.ascontiguousarray(speed_factor[:, idx]),
+                   a_up=rng.uniform(*config.pedestrian_accel_mps2, size=p)[idx],
+                   b_down=rng.uniform(*config.pedestrian_accel_mps2, size=p)[idx],
+                   length=rng.uniform(0.45, 1.0, m), width=rng.uniform(0.45, 0.9, m),
                    height=rng.uniform(1.5, 1.92, m))
 
 
-def _road_point(road: int, along: float, lateral: float) -> tuple[float, float]:
-    return (along, lateral) if road == 0 else (lateral, along)
+def _sidewalk_points(rng: np.random.Generator, centre: Curve, side: float, sta: np.ndarray,
+                     off: float) -> np.ndarray:
+    """Points beside the centre line at stations ``sta``, ``off`` to ``side``, slightly jittered."""
+    x, y, h = centre.pose_at(sta)
+    lat = side * (off + rng.normal(0.0, 0.2, len(sta)))
+    return np.stack([x - lat * np.sin(h), y + lat * np.cos(h)], 1)
+
+
+def _sidewalk_walk(rng: np.random.Generator, centre: Curve, side: float, sta: float,
+                   dir_sign: float, off: float, walk_m: float
+                   ) -> tuple[Curve, list[float], list[float], list[int], list[float]] | None:
+    end = float(np.clip(sta + dir_sign * walk_m, 0.0, min(centre.total, LEG_LENGTH_M)))
+    if abs(end - sta) < 4.0:
+        return None
+    n = max(2, int(abs(end - sta) / rng.uniform(5.0, 9.0)) + 1)
+    pts = _sidewalk_points(rng, centre, side, np.linspace(sta, end, n), off)
+    curve, vs = rounded_polyline(pts, frac=0.9)
+    stops = [0.0]
+    dwell = [float(rng.exponential(2.0))]
+    if rng.uniform() < 0.35 and n > 2:
+        stops.append(float(vs[int(rng.integers(1, n - 1))]))
+        dwell.append(float(rng.uniform(1.0, 8.0)))
+    stops.append(curve.total)
+    dwell.append(FAR)
+    return curve, stops, dwell, [-1] * len(stops), [0.0] * len(stops)
+
+
+def _crossing_walk(rng: np.random.Generator, centre: Curve, side: float, sta: float, off: float,
+                   curb: float, sw: float, walk_m: float, group: int, jay: bool,
+                   cross_at: float | None = None
+                   ) -> tuple[Curve, list[float], list[float], list[int], list[float]] | None:
+    """Along the sidewalk to a crossing point, across the road (waiting at the curb), then on."""
+    c_sta = CROSSWALK_M if cross_at is None else cross_at
+    if not 8.0 < c_sta < min(centre.total, LEG_LENGTH_M) - 30.0 and jay:
+        return None
+    toward = 1.0 if sta > c_sta else -1.0  # station decreases toward the crossing
+    n = max(2, int(abs(sta - (c_sta + toward * 3.0)) / 7.0) + 1)
+    app = _sidewalk_points(rng, centre, side, np.linspace(sta, c_sta + toward * 3.0, n), off)
+    x, y, h = (float(v[0]) for v in centre.pose_at(np.array([c_sta])))
+    nrm = np.array([-np.sin(h), np.cos(h)])
+    c = np.array([x, y])
+    curb_in = curb - (0.3 if jay else -0.3)
+    a_pt = c + side * (curb + 2.0) * nrm
+    c1 = c + side * curb_in * nrm
+    c2 = c - side * curb_in * nrm
+    land = -side * (curb + sw * rng.uniform(0.3, 0.7))
+    b_pt = c + land * nrm
+    away = 1.0 if rng.uniform() < 0.7 else -1.0
+    if cross_at is None:
+        away = 1.0  # from the crosswalk at the junction edge, walk away from the junction
+    far_sta = float(np.clip(c_sta + away * walk_m, 0.0, min(centre.total, LEG_LENGTH_M)))
+    m = max(2, int(abs(far_sta - c_sta) / 7.0) + 1)
+    dep = _sidewalk_points(rng, centre, -side, np.linspace(c_sta + away * 3.0, far_sta, m),
+                           abs(land))
+    pts = np.concatenate([app, a_pt[None], c1[None], c2[None], b_pt[None], dep])
+    nseg = len(pts) - 1
+    flags = np.zeros(nseg, np.int8)
+    i_c1 = len(app) + 1
+    flags[i_c1] = 1  # c1 -> c2 is on the roadway
+    flags[i_c1 - 1] = 1 if jay else 0
+    flags[i_c1 + 1] = 1 if jay else 0
+    curve, vs = rounded_polyline(pts, frac=0.9, segment_flags=flags)
+    v_cross = np.linalg.norm(c2 - c1)
+    stops = [0.0, float(vs[i_c1]), curve.total]
+    dwell = [float(rng.exponential(2.0)), 0.5 if not jay else float(rng.uniform(0.5, 4.0)), FAR]
+    wait = [-1, int(group), -1]
+    cross = [0.0, float(v_cross), 0.0]
+    return curve, stops, dwell, wait, cross

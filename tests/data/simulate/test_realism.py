@@ -210,8 +210,10 @@ def test_every_frame_has_objects_and_labels_in_range(strong_segments):
 
 # --- issue 11's targets at full size (slow): 12 x 200 frames of a seed no other test or tuning uses
 
-WORLD_V2 = pytest.mark.xfail(strict=True, reason="needs world v2 (issue 11 items 1-4); remove "
-                                                 "this mark when the world lands")
+CYCLIST_STOPS = pytest.mark.xfail(
+    strict=True, reason="world v2's cyclists brake at up to 8 m/s^2 with 60-78 m/s^3 jerk (IDM "
+                        "emergency stops), which a 0.5 s fit smooths: mean accel error 0.126; "
+                        "remove this mark when cyclists brake like cyclists")
 
 
 @pytest.fixture(scope="module")
@@ -221,7 +223,6 @@ def full_v2():
 
 
 @pytest.mark.slow
-@WORLD_V2
 def test_full_headings_off_the_ego_axes(full_v2):
     veh = full_v2["classes"]["vehicle"]["gt"]
     assert veh["moving_above_1_heading_off_axis_10deg_fraction"] >= 0.20
@@ -229,13 +230,11 @@ def test_full_headings_off_the_ego_axes(full_v2):
 
 
 @pytest.mark.slow
-@WORLD_V2
 def test_full_ego_turns(full_v2):
     assert full_v2["overall"]["ego_yaw_change_30deg_fraction"] >= 0.25
 
 
 @pytest.mark.slow
-@WORLD_V2
 def test_full_turning_traffic(full_v2):
     veh = full_v2["classes"]["vehicle"]["gt"]
     assert veh["moving_above_1_turning_0.15_fraction"] >= 0.05
@@ -243,7 +242,6 @@ def test_full_turning_traffic(full_v2):
 
 
 @pytest.mark.slow
-@WORLD_V2
 def test_full_pedestrians_accelerate(full_v2):
     ped = full_v2["classes"]["pedestrian"]["gt"]
     assert ped["moving_above_0.2_accel_above_0.3_fraction"] >= 0.15
@@ -251,8 +249,7 @@ def test_full_pedestrians_accelerate(full_v2):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cls", ["vehicle", "pedestrian",
-                                 # the first world's cyclists make emergency stops (8 m/s^2 in 0.5 s)
-                                 pytest.param("cyclist", marks=WORLD_V2)])
+                                 pytest.param("cyclist", marks=CYCLIST_STOPS)])
 def test_full_labels(full_v2, cls):
     gt = full_v2["classes"][cls]["gt"]
     for part in ("all", "static", "moving"):

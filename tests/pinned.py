@@ -37,7 +37,10 @@ CLASSES = ("vehicle", "pedestrian", "cyclist")
 ABS_TOL = 1e-9
 """Float noise only: every pinned figure is a deterministic function of the seed."""
 
-FIGURES = ("num_objects_gt", "mota", "s_mota", "fp", "miss", "mismatch", "motp_vel", "motp_acc")
+FIGURES = ("num_objects_gt", "mota", "s_mota", "fp", "miss", "mismatch", "motp_vel", "motp_acc",
+           "score_cutoff", "s_mota_score_cutoff")
+"""The pinned figures per class; the two best cutoffs see a score compared with > instead of >=
+(on the cutoff grid that only shifts the MOTA curve by one cutoff, leaving its maximum alone)."""
 
 
 def figures_of(result: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -57,7 +60,8 @@ def figures_of(result: dict[str, Any]) -> dict[str, dict[str, float]]:
         values = {
             "num_objects_gt": c["num_objects_gt"],
             "mota": c["mota"], "s_mota": c["s_mota"], "fp": c["fp"], "miss": c["miss"],
-            "mismatch": c["mismatch"],
+            "mismatch": c["mismatch"], "score_cutoff": c["score_cutoff"],
+            "s_mota_score_cutoff": c["s_mota_score_cutoff"],
             "motp_vel": c["motp_s"]["velocity"]["all"],
             "motp_acc": c["motp_s"]["acceleration"]["all"],
         }

@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all lint bench clean browser-deps
+.PHONY: demo test test-all lint bench clean mutate browser-deps
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ test: $(STAMP)
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m ''
+
+# Mutation testing on a temporary copy of git HEAD (docs/testing.md); e.g. make mutate MUTATE_ARGS="--sample 20"
+mutate: $(STAMP)
+	nice -n 10 $(BIN)/python mutation/run.py $(MUTATE_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

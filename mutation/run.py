@@ -1,0 +1,270 @@
+"""Mutation testing with cosmic-ray, on a temporary copy of the tree (``make mutate``).
+
+For every module of ``mutation/modules.toml`` (or those named with ``--modules``):
+
+1. the tree is copied to a temporary folder (git HEAD by default, the working tree with
+   ``--worktree``); the checkout itself is never mutated, so others can keep working in it;
+2. the module's tests run once unmutated (they must pass), which warms a numba cache and gives
+   the time a mutant's run may take (``timeout-factor`` times that);
+3. ``cosmic-ray init`` lists the mutants; excluded operators are skipped, and ``--sample N``
+   keeps N of them, drawn with ``--seed`` (the rest are marked skipped);
+4. ``cosmic-ray exec`` applies each mutant in the copy and runs the tests through
+   ``mutation/pytest_mutant.py`` (a per-mutant numba cache);
+5. the score (killed / (killed + survived)) and every survivor's diff are printed and written to
+   ``--out`` (``mutation-report.json`` and ``.md``).
+
+cosmic-ray, not mutmut: mutmut 3 runs mutants through trampolines (every function is replaced by
+a dispatcher that numba cannot compile), while cosmic-ray writes each mutant into the source file,
+which numba compiles like any other code.
+
+Usage::
+
+    python mutation/run.py [--modules src/sttrack/geometry/iou.py ...] [--sample N] [--seed S]
+                           [--worktree] [--out DIR] [--keep]
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def copy_tree(dest: Path, worktree: bool) -> str:
+    """Copies the repository into ``dest``; returns a description of what was copied."""
+    dest.mkdir(parents=True, exist_ok=True)
+    if worktree:
+        names = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=REPO,
+                               check=True, capture_output=True).stdout.decode().split("\0")
+        for name in filter(None, names):
+            src = REPO / name
+            if src.is_file():
+                (dest / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, dest / name)
+        return "working tree of " + _head()
+    archive = subprocess.run(["git", "archive", "HEAD"], cwd=REPO, check=True,
+                             capture_output=True).stdout
+    with tempfile.TemporaryFile() as f:
+        f.write(archive)
+        f.seek(0)
+        with tarfile.open(fileobj=f) as tar:
+            tar.extractall(dest, filter="data")
+    return "commit " + _head()
+
+
+def _head() -> str:
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, check=True,
+                          capture_output=True, text=True).stdout.strip()
+
+
+def importers(src_root: Path, module_path: str) -> list[str]:
+    """The module and every module of the package that imports it, directly or not.
+
+    Args:
+        src_root: the ``src`` folder.
+        module_path: ``src/sttrack/...py``.
+
+    Returns:
+        ``package_dir/stem`` names (``geometry/iou``), as pytest_mutant.py takes them.
+    """
+    files = {p: ".".join(p.relative_to(src_root).with_suffix("").parts)
+             for p in src_root.rglob("*.py")}
+    names = {n.removesuffix(".__init__"): p for p, n in files.items()}
+    imported_by: dict[str, set[str]] = {}
+    for path, name in files.items():
+        name = name.removesuffix(".__init__")
+        package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                                    + ([base] if base else []))
+                targets = [base] + [f"{base}.{a.name}" for a in node.names]
+            for t in targets:
+                while t and t not in names:
+                    t = t.rsplit(".", 1)[0] if "." in t else ""
+                if t:
+                    imported_by.setdefault(t, set()).add(name)
+    target = ".".join(Path(module_path).relative_to("src").with_suffix("").parts)
+    seen, todo = {target}, [target]
+    while todo:
+        for parent in imported_by.get(todo.pop(), ()):
+            if parent not in seen:
+                seen.add(parent)
+                todo.append(parent)
+    out = []
+    for name in sorted(seen):
+        rel = names[name].relative_to(src_root).with_suffix("")
+        out.append("/".join(rel.parts[-2:]))
+    return out
+
+
+def _run(cmd: list[str], cwd: Path, **kw: Any) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(cmd, cwd=cwd, text=True, capture_output=True, check=False, **kw)
+
+
+def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str, Any],
+                  sample: int | None, seed: int, warm: Path) -> dict[str, Any]:
+    """Runs one module's mutants; returns its counts and survivors."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    bin_dir = Path(sys.executable).parent
+    stale = importers(tree / "src", module)
+    test_cmd = [sys.executable, "mutation/pytest_mutant.py", "--warm", str(warm), "--stale",
+                *stale, "--", *tests]
+    # baseline: the unmutated tests pass, and warm the numba cache
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(warm),
+           "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
+    base = _run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                tree, env=env)
+    if base.returncode != 0:
+        raise SystemExit(f"{module}: the unmutated tests fail:\n{base.stdout[-3000:]}")
+    # the exact command the mutants get must pass unmutated (a broken command kills everything)
+    t0 = time.perf_counter()
+    check = _run(test_cmd, tree)
+    baseline_s = time.perf_counter() - t0
+    if check.returncode != 0:
+        raise SystemExit(f"{module}: the per-mutant test command fails unmutated:\n"
+                         f"{(check.stdout + check.stderr)[-3000:]}")
+    timeout = settings.get("timeout-factor", 4.0) * baseline_s + 60.0
+    slug = module.replace("/", "_").removesuffix(".py")
+    cfg = tree / f".mutation-{slug}.toml"
+    db = tree / f".mutation-{slug}.sqlite"
+    cfg.write_text(
+        "[cosmic-ray]\n"
+        f"module-path = {json.dumps(module)}\n"
+        f"timeout = {timeout:.0f}\n"
+        "excluded-modules = []\n"
+        f"test-command = {json.dumps(' '.join(test_cmd))}\n"
+        "[cosmic-ray.distributor]\nname = \"local\"\n")
+    init = _run([str(bin_dir / "cosmic-ray"), "init", str(cfg), str(db)], tree)
+    if init.returncode != 0:
+        raise SystemExit(f"{module}: cosmic-ray init failed:\n{init.stderr[-3000:]}")
+    excluded = tuple(settings.get("exclude-operators", ()))
+    with use_db(str(db), WorkDB.Mode.open) as work_db:
+        items = list(work_db.pending_work_items)
+        keep = [i for i in items if not any(m.operator_name.startswith(excluded)
+                                            for m in i.mutations)] if excluded else items
+        n_excluded = len(items) - len(keep)
+        if sample is not None and sample < len(keep):
+            keep = random.Random(f"{seed}:{module}").sample(keep, sample)
+        kept = {i.job_id for i in keep}
+        for item in items:
+            if item.job_id not in kept:
+                work_db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
+                                                           output="not sampled or excluded"))
+    t0 = time.perf_counter()
+    ex = _run([str(bin_dir / "cosmic-ray"), "exec", str(cfg), str(db)], tree)
+    if ex.returncode != 0:
+        raise SystemExit(f"{module}: cosmic-ray exec failed:\n{ex.stderr[-3000:]}")
+    seconds = time.perf_counter() - t0
+    killed = survived = incompetent = 0
+    survivors = []
+    with use_db(str(db), WorkDB.Mode.open) as work_db:
+        for item, result in work_db.completed_work_items:
+            if item.job_id not in kept:
+                continue
+            if result.worker_outcome is not WorkerOutcome.NORMAL:
+                incompetent += 1
+            elif result.is_killed:
+                killed += 1
+            else:
+                survived += 1
+                m = item.mutations[0]
+                survivors.append({"operator": m.operator_name, "line": m.start_pos[0],
+                                  "diff": result.diff})
+    scored = killed + survived
+    return {"module": module, "tests": tests, "mutants": len(items), "excluded": n_excluded,
+            "run": len(kept), "killed": killed, "survived": survived,
+            "not_run_or_error": incompetent,
+            "score": killed / scored if scored else None, "baseline_s": round(baseline_s, 1),
+            "seconds": round(seconds, 1), "survivors": sorted(survivors, key=lambda s: s["line"])}
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The report as Markdown: a score table, then each survivor's diff."""
+    lines = [f"Mutation run on the {report['tree']}, sample {report['sample'] or 'all'} "
+             f"(seed {report['seed']}).", "",
+             "| module | mutants | run | killed | survived | score |", "|---|---|---|---|---|---|"]
+    for m in report["modules"]:
+        score = "-" if m["score"] is None else f"{100 * m['score']:.0f} %"
+        lines.append(f"| {m['module']} | {m['mutants']} | {m['run']} | {m['killed']} | "
+                     f"{m['survived']} | {score} |")
+    for m in report["modules"]:
+        for s in m["survivors"]:
+            lines += ["", f"Survivor {m['module']}:{s['line']} ({s['operator']}):", "```diff",
+                      (s["diff"] or "").strip(), "```"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: see the module docstring."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--modules", nargs="*", default=None, help="module paths (default: all)")
+    parser.add_argument("--sample", type=int, default=None, help="mutants per module")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sample")
+    parser.add_argument("--worktree", action="store_true",
+                        help="mutate a copy of the working tree instead of git HEAD")
+    parser.add_argument("--out", type=Path, default=Path("mutation-report"), help="report folder")
+    parser.add_argument("--keep", action="store_true", help="keep the temporary copy")
+    args = parser.parse_args(argv)
+    config = tomllib.loads((REPO / "mutation" / "modules.toml").read_text())
+    modules = args.modules or list(config["modules"])
+    unknown = [m for m in modules if m not in config["modules"]]
+    if unknown:
+        parser.error(f"not in mutation/modules.toml: {', '.join(unknown)}")
+    tmp = Path(tempfile.mkdtemp(prefix="sttrack-mutation-"))
+    try:
+        tree = tmp / "tree"
+        what = copy_tree(tree, args.worktree)
+        shutil.copytree(REPO / "mutation", tree / "mutation", dirs_exist_ok=True)  # this runner
+        print(f"mutating a copy of the {what} in {tree}", file=sys.stderr)
+        report: dict[str, Any] = {"tree": what, "sample": args.sample, "seed": args.seed,
+                                  "modules": []}
+        args.out.mkdir(parents=True, exist_ok=True)
+        for module in modules:
+            print(f"{module}: ...", file=sys.stderr)
+            result = mutate_module(tree, module, config["modules"][module]["tests"],
+                                   config.get("settings", {}), args.sample, args.seed,
+                                   tmp / "numba-warm")
+            report["modules"].append(result)
+            score = "-" if result["score"] is None else f"{100 * result['score']:.0f} %"
+            print(f"{module}: {result['killed']} killed, {result['survived']} survived of "
+                  f"{result['run']} run ({result['mutants']} mutants): {score} "
+                  f"({result['seconds']:.0f} s)", file=sys.stderr)
+            for name, text in (("mutation-report.json", json.dumps(report, indent=2) + "\n"),
+                               ("mutation-report.md", markdown(report))):
+                part = args.out / f".{name}.tmp"
+                part.write_text(text)
+                part.replace(args.out / name)
+        print(markdown(report))
+    finally:
+        if args.keep:
+            print(f"kept {tmp}", file=sys.stderr)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

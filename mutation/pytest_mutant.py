@@ -50,7 +50,10 @@ def main() -> int:
     tree = Path.cwd()
     with tempfile.TemporaryDirectory(prefix="numba-mutant-") as tmp:
         cache = Path(tmp) / "cache"
-        fresh_cache(args.warm, args.stale, cache)
+        if os.environ.get("MUTATION_BASELINE") == "1":
+            cache = args.warm  # the unmutated run fills the warm cache itself
+        else:
+            fresh_cache(args.warm, args.stale, cache)
         env = {**os.environ, "NUMBA_CACHE_DIR": str(cache),
                "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
         cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",

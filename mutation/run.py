@@ -131,19 +131,13 @@ def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str,
     stale = importers(tree / "src", module)
     test_cmd = [sys.executable, "mutation/pytest_mutant.py", "--warm", str(warm), "--stale",
                 *stale, "--", *tests]
-    # baseline: the unmutated tests pass, and warm the numba cache
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(warm),
-           "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
-    base = _run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
-                tree, env=env)
-    if base.returncode != 0:
-        raise SystemExit(f"{module}: the unmutated tests fail:\n{base.stdout[-3000:]}")
-    # the exact command the mutants get must pass unmutated (a broken command kills everything)
+    # Baseline: the exact command the mutants get must pass unmutated (a broken command would
+    # kill every mutant); this run fills the warm numba cache and times the tests.
     t0 = time.perf_counter()
-    check = _run(test_cmd, tree)
+    check = _run(test_cmd, tree, env={**os.environ, "MUTATION_BASELINE": "1"})
     baseline_s = time.perf_counter() - t0
     if check.returncode != 0:
-        raise SystemExit(f"{module}: the per-mutant test command fails unmutated:\n"
+        raise SystemExit(f"{module}: the tests fail unmutated:\n"
                          f"{(check.stdout + check.stderr)[-3000:]}")
     timeout = settings.get("timeout-factor", 4.0) * baseline_s + 60.0
     slug = module.replace("/", "_").removesuffix(".py")

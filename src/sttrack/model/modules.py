@@ -36,6 +36,16 @@ from sttrack.types import FrozenConfig
 
 STATE_SCALE = (1.0, 1.0, 5.0, 5.0, 2.0, 2.0)
 
+EXP_FLOOR = -80.0
+"""Floor of the shifted attention scores before ``exp`` in the inference path.
+
+``exp`` of ``-inf`` (masked keys) or of scores below about -87 (results below float32's smallest
+normal number) takes torch's slow scalar path: 15-100x the time of ordinary inputs (measured on
+this machine's CPU), which made the softmax of TDI's padded (track, slot) layout ~20 % of the
+TDI call. After the max is subtracted every score is <= 0 and the largest is 0, so a floor of -80
+changes a weight by at most ``exp(-80)`` ~ 2e-35 against a sum >= 1: nothing a float32 result
+can show (a masked key's weight goes from 0 to that, times a finite value)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig(FrozenConfig):
@@ -381,6 +391,7 @@ class _InferenceLayer(nn.Module):
         self.linear1, self.linear2 = layer.linear1, layer.linear2
         self.d_model, self.heads = layer.norm1.normalized_shape[0], heads
         self.scale = (self.d_model // heads) ** -0.5
+        self.exp_floor = EXP_FLOOR
 
     def forward(self, x: Tensor, pos: Tensor | None, b: int, n: int, mask: Tensor) -> Tensor:
         """One layer.
@@ -403,7 +414,7 @@ class _InferenceLayer(nn.Module):
         qkv = qkv.view(b, n, 3, h, d // h).permute(2, 0, 3, 1, 4)
         s = torch.matmul(qkv[0], qkv[1].transpose(-1, -2)).mul_(self.scale).add_(
             mask[:, None, None, :])
-        s = s.sub_(s.amax(dim=-1, keepdim=True)).exp_()
+        s = s.sub_(s.amax(dim=-1, keepdim=True)).clamp_min_(self.exp_floor).exp_()
         a = torch.matmul(s.div_(s.sum(dim=-1, keepdim=True)), qkv[2])
         a = a.transpose(1, 2).reshape(b * n, d)
         if pos is not None:
@@ -429,6 +440,7 @@ class _InferencePool(nn.Module):
         self.attn, self.ff = pool.attn, pool.ff
         d = pool.norm_q.normalized_shape[0]
         self.d_model, self.scale = d, (d // heads) ** -0.5
+        self.exp_floor = EXP_FLOOR
         # (D, H) indicator of each embedding column's head.
         self.register_buffer("head_sum", torch.eye(heads).repeat_interleave(d // heads, dim=0),
                              persistent=False)
@@ -441,7 +453,7 @@ class _InferencePool(nn.Module):
         query = F.linear(self.norm_q(q), w[:d], bias[:d]) * self.scale
         kv = F.linear(self.norm_kv(tokens), w[d:], bias[d:])
         s = torch.matmul(query[:, None, :] * kv[..., :d], self.head_sum).add_(mask[..., None])
-        s = s.sub_(s.amax(dim=1, keepdim=True)).exp_()
+        s = s.sub_(s.amax(dim=1, keepdim=True)).clamp_min_(self.exp_floor).exp_()
         weights = torch.matmul(s.div_(s.sum(dim=1, keepdim=True)), self.head_sum.t())
         h = q + self.attn.out_proj((weights * kv[..., d:]).sum(dim=1))
         return h + self.ff(self.norm_ff(h))  # type: ignore[no-any-return]

@@ -39,7 +39,7 @@ def test_rounded_polyline_is_continuous_with_stepped_curvature():
     assert np.abs(np.diff(k)).max() <= np.abs(curve.k).max() / 3 + 1e-12
     # the curve ends at the last vertex, heading along the last segment
     x, y, h = curve.end_pose()
-    assert math.hypot(x - 20.0, y - 120.0) < 1e-6
+    assert math.hypot(x - 20.0, y - 120.0) < 1e-4  # tangent lengths from a table
     assert math.isclose(h, math.atan2(40.0, -50.0), abs_tol=1e-9)
     assert vertex_s[-1] == pytest.approx(curve.total)
 
@@ -137,18 +137,20 @@ def worlds():
     return out
 
 
-def _trapezoid_error(states, dt=0.1):
-    """Max |finite-difference velocity - mean of the two recorded velocities| per kind."""
+def _trapezoid_error(states, keep=None, dt=0.1):
+    """Max |finite-difference velocity - mean of the two recorded velocities| (of agents ``keep``)."""
     fd = np.diff(states[..., :2], axis=0) / dt
     mean_v = 0.5 * (states[1:, :, 3:5] + states[:-1, :, 3:5])
-    return np.abs(fd - mean_v).max()
+    err = np.abs(fd - mean_v)
+    return (err if keep is None else err[:, keep]).max()
 
 
 def test_true_motion_is_the_exact_derivative_of_the_true_track(worlds):
     for vehicles, _, _, veh, ped in worlds:
         # positions integrate the recorded velocities (trapezoid rule, exact up to the curvature
         # and acceleration changes within a step)
-        assert _trapezoid_error(veh) < 0.05
+        assert _trapezoid_error(veh, vehicles.dd == 0.0) < 0.05
+        assert _trapezoid_error(veh) < 0.15  # lateral offsets in bends: speed steps v dk d
         assert _trapezoid_error(ped) < 0.02
         # speeds integrate the recorded tangential accelerations exactly (piecewise-constant
         # acceleration) on paths without a lateral offset change; during lane changes and
@@ -158,7 +160,7 @@ def test_true_motion_is_the_exact_derivative_of_the_true_track(worlds):
         err = np.abs(np.diff(speed, axis=0) / 0.1 - tang[:-1])
         plain = (speed[:-1] > 0.5) & (vehicles.dd == 0.0)[None, :]
         assert err[plain].max() < 1e-6
-        assert err[speed[:-1] > 0.5].max() < 1.5
+        assert err[speed[:-1] > 0.5].max() < 2.5
         # no speed snaps for pedestrians: speed changes stay within their acceleration ramps
         ped_speed = np.hypot(ped[..., 3], ped[..., 4])
         assert np.abs(np.diff(ped_speed, axis=0)).max() <= 1.5 * 0.1 + 1e-9

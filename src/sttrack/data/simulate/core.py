@@ -36,7 +36,7 @@ from sttrack.errors import InputError
 from sttrack.geometry.transforms import make_pose, wrap_angle
 
 BURN_IN_S = 8.0
-REACH_MARGIN_M = 170.0
+REACH_MARGIN_M = 110.0
 OCCLUDER_MARGIN_M = 8.0
 
 
@@ -120,7 +120,12 @@ def _simulate_world(rng: np.random.Generator, cfg: SimConfig, burn: int, frames:
             ego.v_des[:] = rng.uniform(*cfg.ego_speed_mps)
             taken[spot_idx] = True
     parked = parked.select(~taken)
-    peds = world.walkers(rng, cfg, roads, steps)
+    # pedestrians that can come into view: within range (+ the occluder margin and the farthest
+    # walk of a segment) of where the ego can drive
+    ego_reach = float(max(ego.v_des[0], ego.v_init[0])) * steps * dt * 1.1 + 20.0
+    ex, ey, _ = ego.curves[ego.curve[0]].pose_at(ego.s_init[0] + np.linspace(0, ego_reach, 40))
+    peds = world.walkers(rng, cfg, roads, steps, np.stack([ex, ey], 1),
+                         cfg.range_m + OCCLUDER_MARGIN_M + 2.3 * steps * dt)
     ped_states, on_road = agents.simulate_walkers(peds, green_left, dt)
     vehicles = world.VehiclePaths.concat([ego, movers, bikes, pulls])
     vehicles = vehicles.select(_reachable_near(vehicles, steps * dt, REACH_MARGIN_M))

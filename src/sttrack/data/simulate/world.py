@@ -181,7 +181,7 @@ class Curve:
         return float(1.0 / k.max()) if len(k) and k.max() > 0 else float("inf")
 
 
-def _transition_tangent(delta: np.ndarray) -> np.ndarray:
+def _transition_tangent_exact(delta: np.ndarray) -> np.ndarray:
     """Tangent length of a unit-length transition turning by ``delta`` (symmetric shape)."""
     kk = len(TRANSITION_SHAPE)
     kap = delta[:, None] * TRANSITION_SHAPE[None, :] / (TRANSITION_SHAPE.sum() / kk)
@@ -194,6 +194,20 @@ def _transition_tangent(delta: np.ndarray) -> np.ndarray:
     small = np.abs(delta) < 1e-9
     tan = np.tan(np.where(small, 1.0, delta))
     return np.where(small, 0.5, x - y / tan)
+
+
+_TAU_GRID = np.linspace(-np.pi, np.pi, 4097)
+_TAU_TABLE = _transition_tangent_exact(_TAU_GRID)
+
+
+def _transition_tangent(delta: np.ndarray) -> np.ndarray:
+    """:func:`_transition_tangent_exact` interpolated from a table.
+
+    The transition's pieces are chained from its start pose, so a tangent that is off by the
+    interpolation error (< 3e-5 of the transition's length for turns below 2.9 rad) only moves
+    the corner's end by as much.
+    """
+    return np.interp(delta, _TAU_GRID, _TAU_TABLE)
 
 
 def rounded_polyline(points: np.ndarray, frac: float = 0.9, radius_max_m: float = FAR,
@@ -1180,67 +1194,90 @@ class Walkers:
 
 
 _K_STOPS = 4
+_WalkerRow = tuple[int, list[float], list[float], list[int], list[float], float]
 
 
-def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap, steps: int) -> Walkers:
+def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap, steps: int,
+            near_xy: np.ndarray | None = None, near_m: float = FAR) -> Walkers:
     """Pedestrians on the sidewalks.
 
     Standing, walking (changing speed, stopping), crossing at the crosswalks (waiting for the walk
     signal), jaywalking; some in groups. ``steps`` is the number of simulated steps (the speed
-    schedule).
+    schedule). Pedestrians whose start lies farther than ``near_m`` from every point of
+    ``near_xy`` (M, 2) are drawn but not built (they can never come into view).
     """
-    sw = roads.sidewalk_m
     density = rng.uniform(*config.pedestrians_per_100m) / 100.0
     curves: list[Curve] = []
-    rows: list[tuple[int, list[float], list[float], list[int], list[float], float]] = []
+    rows: list[_WalkerRow] = []
     walk_len_s = config.frames * config.dt_s + 20.0
     for a in range(roads.legs):
-        centre = roads.direction(a, False)
-        curb = float(roads.curb_m[a])
-        hi = min(centre.total, PED_REACH_M)
+        hi = min(roads.direction(a, False).total, PED_REACH_M)
         for side in (-1.0, 1.0):
             n = int(rng.poisson(density * hi))
             for _ in range(n):
-                v = rng.uniform(0.9, 1.7)
-                r = rng.uniform()
-                toward = rng.uniform() < 0.5
-                if r < config.standing_frac:
-                    sta = rng.uniform(0.0, hi)
-                    off = curb + sw * (rng.uniform(0.05, 0.15) if rng.uniform() < 0.5
-                                       else rng.uniform(0.85, 0.95))
-                    x, y, h = centre.pose_at(np.array([sta]))
-                    px = float(x[0] - side * off * np.sin(h[0]))
-                    py = float(y[0] + side * off * np.cos(h[0]))
-                    head = rng.uniform(-np.pi, np.pi)
-                    curves.append(Curve.from_pieces(px, py, head, np.zeros(1), np.array([0.5])))
-                    rows.append((len(curves) - 1, [0.0], [FAR], [-1], [0.0], v))
-                    continue
-                r -= config.standing_frac
-                rest = 1.0 - config.standing_frac
-                crossing = r < config.crossing_frac * rest
-                jaywalk = not crossing and r < (config.crossing_frac + config.jaywalk_frac) * rest
-                # sidewalk "lanes" by direction (so that walkers rarely walk through each other)
-                dir_sign = -1.0 if toward else 1.0
-                lane_frac = (0.3 + 0.2 * rng.uniform()) if dir_sign * side > 0 else (
-                    0.5 + 0.2 * rng.uniform())
-                off = curb + sw * lane_frac
-                if crossing:
-                    sta = rng.uniform(CROSSWALK_M + 6.0, 60.0)
-                    built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s,
-                                           roads.group[a], jay=False)
-                elif jaywalk:
-                    sta = rng.uniform(20.0, hi)
-                    cross_at = sta + dir_sign * rng.uniform(5.0, 20.0)
-                    built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s,
-                                           -1, jay=True, cross_at=cross_at)
-                else:
-                    sta = rng.uniform(0.0, hi)
-                    built = _sidewalk_walk(rng, centre, side, sta, dir_sign, off, v * walk_len_s)
-                if built is None:
-                    continue
-                curve, stops, dwell, wait, cross = built
-                curves.append(curve)
-                rows.append((len(curves) - 1, stops, dwell, wait, cross, v))
+                # each pedestrian from its own stream: skipping one far away changes no other
+                sub = np.random.default_rng(int(rng.integers(2**62)))
+                built = _one_walker(sub, config, roads, a, side, walk_len_s, near_xy, near_m)
+                if built is not None:
+                    curves.append(built[0])
+                    rows.append((len(curves) - 1, *built[1:]))
+    return _finish_walkers(rng, config, curves, rows, steps)
+
+
+def _one_walker(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: int, side: float,
+                walk_len_s: float, near_xy: np.ndarray | None, near_m: float
+                ) -> tuple[Curve, list[float], list[float], list[int], list[float], float] | None:
+    """One pedestrian of leg ``a``'s sidewalk on ``side`` (None: not built, or too far away)."""
+    sw = roads.sidewalk_m
+    centre = roads.direction(a, False)
+    curb = float(roads.curb_m[a])
+    hi = min(centre.total, PED_REACH_M)
+    v = rng.uniform(0.9, 1.7)
+    r = rng.uniform()
+    toward = rng.uniform() < 0.5
+    standing = r < config.standing_frac
+    r -= config.standing_frac
+    rest = 1.0 - config.standing_frac
+    crossing = not standing and r < config.crossing_frac * rest
+    jaywalk = not standing and not crossing and r < (config.crossing_frac
+                                                      + config.jaywalk_frac) * rest
+    sta = rng.uniform(CROSSWALK_M + 6.0, 60.0) if crossing else rng.uniform(
+        20.0 if jaywalk else 0.0, hi)
+    if near_xy is not None:
+        x, y, h = centre.pose_at(np.array([sta]))
+        px, py = x[0] - side * curb * np.sin(h[0]), y[0] + side * curb * np.cos(h[0])
+        if ((near_xy[:, 0] - px) ** 2 + (near_xy[:, 1] - py) ** 2).min() > near_m ** 2:
+            return None
+    if standing:
+        off = curb + sw * (rng.uniform(0.05, 0.15) if rng.uniform() < 0.5
+                           else rng.uniform(0.85, 0.95))
+        x, y, h = centre.pose_at(np.array([sta]))
+        px = float(x[0] - side * off * np.sin(h[0]))
+        py = float(y[0] + side * off * np.cos(h[0]))
+        head = rng.uniform(-np.pi, np.pi)
+        return Curve.from_pieces(px, py, head, np.zeros(1), np.array([0.5])), [0.0], [FAR], [-1], \
+            [0.0], v
+    # sidewalk "lanes" by direction (so that walkers rarely walk through each other)
+    dir_sign = -1.0 if toward else 1.0
+    lane_frac = (0.3 + 0.2 * rng.uniform()) if dir_sign * side > 0 else (0.5 + 0.2 * rng.uniform())
+    off = curb + sw * lane_frac
+    if crossing:
+        built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s,
+                               int(roads.group[a]), jay=False)
+    elif jaywalk:
+        cross_at = sta + dir_sign * rng.uniform(5.0, 20.0)
+        built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s, -1,
+                               jay=True, cross_at=cross_at)
+    else:
+        built = _sidewalk_walk(rng, centre, side, sta, dir_sign, off, v * walk_len_s)
+    if built is None:
+        return None
+    return (*built, v)
+
+
+def _finish_walkers(rng: np.random.Generator, config: SimConfig, curves: list[Curve],
+                    rows: list[_WalkerRow], steps: int) -> Walkers:
+    """Stop tables, groups and speed schedules of the built pedestrians."""
     p = len(rows)
     stop_s = np.full((p, _K_STOPS), FAR)
     dwell_s = np.full((p, _K_STOPS), FAR)

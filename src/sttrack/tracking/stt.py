@@ -146,6 +146,44 @@ def _context_pairs(pred: np.ndarray, det_xy: np.ndarray, track_types: np.ndarray
     return rows[:count], cols[:count], slot[:count], track[:count], active[:a]
 
 
+@numba.njit(cache=True)
+def _box_averages(hist_rec: np.ndarray, hist_valid: np.ndarray, index: np.ndarray, w: int,
+                  boxes: np.ndarray) -> np.ndarray:
+    """The written boxes' z and size (mean) and heading axis over the last ``w`` detections.
+
+    One pass per track instead of ~15 numpy calls over (K, w) slices (they were ~4 % of a step).
+
+    Args:
+        hist_rec: (M, T, 13) history records, most recent first.
+        hist_valid: (M, T) bool.
+        index: (K,) tracks to write.
+        w: history slots averaged (<= T).
+        boxes: (K, 7) output; columns 2-5 (z, length, width, height) are written.
+
+    Returns:
+        (K,) heading axis in (-pi/2, pi/2]: half the angle of the summed doubled headings.
+    """
+    axis = np.empty(len(index))
+    for r in range(len(index)):
+        i = index[r]
+        n = 0.0
+        acc = np.zeros(4)
+        s2 = 0.0
+        c2 = 0.0
+        for j in range(w):
+            if hist_valid[i, j]:
+                n += 1.0
+                for c in range(4):
+                    acc[c] += hist_rec[i, j, 2 + c]
+                s2 += np.sin(2.0 * hist_rec[i, j, 6])
+                c2 += np.cos(2.0 * hist_rec[i, j, 6])
+        n = max(n, 1.0)
+        for c in range(4):
+            boxes[r, 2 + c] = acc[c] / n
+        axis[r] = 0.5 * np.arctan2(s2, c2)
+    return axis
+
+
 @dataclasses.dataclass(frozen=True)
 class STTConfig(FrozenConfig):
     """Settings of the online STT tracker (TOML table ``[stt]``).
@@ -268,6 +306,11 @@ class STTTracker:
         for t, v in zip((ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST),
                         self.config.class_min_score, strict=True):
             self._class_floor[int(t)] = v
+        # Per-type speed above which the heading is aligned with the velocity (a sign takes the
+        # cyclists' value, an unknown type the vehicles', as a sorted lookup of the types gives).
+        known = [int(t) for t in (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)]
+        self._align_mps = np.asarray(self.config.align_speed_mps, np.float64)[np.searchsorted(
+            known, np.arange(len(self._class_floor))).clip(0, 2)]
         self.life = Lifecycle(self.config.lifecycle)
         self.reset()
 
@@ -469,24 +512,16 @@ class STTTracker:
         the heading is turned toward the velocity for moving tracks.
         """
         w = min(self.config.box_smoothing_frames, self.track_length)
-        rec = self.hist_rec[index, :w]
-        valid = self.hist_valid[index, :w, None].astype(np.float64)
-        n = np.maximum(valid.sum(axis=1), 1.0)
         boxes = np.empty((len(index), 7))
         boxes[:, :2] = self.pos[index]
-        boxes[:, 2:6] = (rec[..., 2:6] * valid).sum(axis=1) / n
+        axis = _box_averages(self.hist_rec, self.hist_valid, index, w, boxes)
         if self.config.size_smoothing > 0.0:
             boxes[:, 3:6] = self.size[index]
-        theta = rec[..., 6]
-        axis = 0.5 * np.arctan2((np.sin(2 * theta) * valid[..., 0]).sum(axis=1),
-                                (np.cos(2 * theta) * valid[..., 0]).sum(axis=1))
+        heading = self.hist_rec[index, 0, 6]  # the last detection's
         speed = self.state_w[index, 2:4]
         course = np.arctan2(speed[:, 1], speed[:, 0])
-        align = np.asarray(self.config.align_speed_mps)[np.searchsorted(
-            [int(t) for t in (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)],
-            self.life.types[index]).clip(0, 2)]
-        fast = np.hypot(speed[:, 0], speed[:, 1]) > align
-        reference = np.where(fast, course, theta[:, 0])
+        fast = np.hypot(speed[:, 0], speed[:, 1]) > self._align_mps[self.life.types[index]]
+        reference = np.where(fast, course, heading)
         boxes[:, 6] = flip_towards(axis, reference)
         return boxes
 

@@ -1,0 +1,44 @@
+"""The association's compiled GIoU against the geometry module's (itself checked against
+shapely with independently built corners), on pairs chosen to hit its shortcuts: centres level in
+x or y (zero offsets), circumscribed circles that barely overlap, nested and disjoint boxes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sttrack.geometry.iou import giou_3d
+from sttrack.tracking.association import giou_3d_pairs, giou_cost, giou_pairs
+
+
+def _boxes(seed):
+    rng = np.random.default_rng(seed)
+    n = 60
+    a = np.column_stack([rng.uniform(-8, 8, (n, 2)), rng.normal(0, 0.2, n),
+                         rng.uniform(0.5, 5, n), rng.uniform(0.5, 2.5, n), rng.uniform(1, 2, n),
+                         rng.uniform(-np.pi, np.pi, n)])
+    b = a + np.column_stack([rng.normal(0, 1.5, (n, 2)), rng.normal(0, 0.2, n),
+                             rng.normal(0, 0.3, (n, 3)), rng.normal(0, 0.5, n)])
+    b[:, 3:6] = np.abs(b[:, 3:6]) + 0.3
+    b[:20, 1] = a[:20, 1]  # level in y: dy == 0 exactly
+    b[20:30, 0] = a[20:30, 0]  # level in x
+    # circles just touching: centre distance = the sum of the half diagonals, less a hair
+    d = 0.5 * (np.hypot(a[30:40, 3], a[30:40, 4]) + np.hypot(b[30:40, 3], b[30:40, 4])) - 1e-3
+    b[30:40, 0] = a[30:40, 0] + d
+    b[30:40, 1] = a[30:40, 1]
+    return a, b
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_giou_equals_the_geometry_module(seed):
+    a, b = _boxes(seed)
+    want = giou_3d(a, b)
+    types = np.ones(len(a), np.int8)
+    cost = giou_cost(a, b, types, types, np.full(len(a), 1e3))
+    np.testing.assert_allclose(1.0 - cost, want, atol=1e-12)
+    ii, jj, cc = giou_pairs(a, b, types, types, np.full(len(a), 1e3))
+    np.testing.assert_allclose(1.0 - cc, want[ii, jj], atol=1e-12)
+    assert len(ii) == len(a) * len(b)
+    idx = np.arange(len(a))
+    np.testing.assert_allclose(giou_3d_pairs(a, b, idx, idx), np.diag(want), atol=1e-12)
+    assert (np.diag(want)[:30] > 0).sum() > 10  # the level pairs do overlap

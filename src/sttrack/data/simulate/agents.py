@@ -195,7 +195,6 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
     ph = np.empty(n)
     cell_of = np.empty(n, np.int64)
     members = np.empty(n, np.int64)
-    stamp = np.zeros(n, np.int64)
     cand = np.empty(n, np.int64)
     stamp_id = 0
     for t in range(steps):
@@ -236,6 +235,7 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
         for c in range(nx * ny):
             cell_start[c + 1] += cell_start[c]
         fill = cell_start[:-1].copy()
+        cell_seen = np.zeros(nx * ny, np.int64)
         for k in range(n):
             members[fill[cell_of[k]]] = k
             fill[cell_of[k]] += 1
@@ -292,7 +292,10 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
             v_lead = 0.0
             n_cand = 0
             # candidates: the vehicles in the 2 x 2 grid cells nearest to points of the path
-            # ahead every _SAMPLE_M (a disc of half a cell around each), each tested once
+            # ahead every _SAMPLE_M (a disc of half a cell around each), each tested once; a cell
+            # already visited for this vehicle is skipped (each vehicle is in exactly one cell, so
+            # the candidates and their order are those of visiting every cell with a per-vehicle
+            # check, at a fraction of the cost: consecutive samples mostly share cells)
             stamp_id += 1
             t0, tn = tab_lo[i], tab_n[i]
             for q in range(_N_SAMPLES):
@@ -308,12 +311,11 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                 for ax in range(max(cx, 0), min(cx + 2, nx)):
                     for ay in range(max(cy, 0), min(cy + 2, ny)):
                         c = ax * ny + ay
+                        if cell_seen[c] == stamp_id:
+                            continue
+                        cell_seen[c] = stamp_id
                         for mm in range(cell_start[c], cell_start[c + 1]):
-                            j = members[mm]
-                            if stamp[j] == stamp_id:
-                                continue
-                            stamp[j] = stamp_id
-                            cand[n_cand] = j
+                            cand[n_cand] = members[mm]
                             n_cand += 1
             for kk in range(n_cand):
                 j = cand[kk]
@@ -350,11 +352,15 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                         continue
                     ahead, dy, hq = _along_path(tab_x, tab_y, tab_h, t0, tn, s[i], d0[i], dd[i],
                                                 s_c[i], len_c[i], dist, px[j], py[j])
+                    if abs(dy) > lat:
+                        continue
                     cos_dh = math.cos(ph[j] - hq)
                 else:
+                    if abs(dy) > lat:
+                        continue
                     ahead = dx
                     cos_dh = math.cos(ph[j] - ph[i])
-                if abs(dy) > lat or cos_dh < 0.3:
+                if cos_dh < 0.3:
                     continue
                 g = ahead - 0.5 * (length[i] + length[j])
                 if g < gap:

@@ -32,6 +32,7 @@ the exact first and second time derivatives (see :func:`agents.pose`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -113,9 +114,9 @@ class Curve:
         """Total arc length."""
         return float(self.length.sum())
 
-    @property
+    @functools.cached_property
     def starts(self) -> np.ndarray:
-        """(P,) arc length at the start of each piece."""
+        """(P,) arc length at the start of each piece (computed once: curves are immutable)."""
         return np.concatenate([[0.0], np.cumsum(self.length)[:-1]])
 
     def end_pose(self) -> tuple[float, float, float]:
@@ -633,6 +634,7 @@ class Router:
         self.config = config
         self._conn: dict[tuple[int, int, int, int, float], Curve | None] = {}
         self._route: dict[tuple[int, int, int, int, float], Route | None] = {}
+        self._kinds: dict[tuple[int, int], np.ndarray] = {}
 
     def turn_delta(self, a: int, b: int) -> float:
         """Heading change of going from leg ``a`` into leg ``b`` at the junction."""
@@ -679,10 +681,16 @@ class Router:
         back to another exit.
         """
         r = self.roads
-        deltas = np.array([self.turn_delta(a, b) if b != a else np.nan for b in range(r.legs)])
-        kinds = np.where(np.isnan(deltas), -1,
-                         np.where(deltas < -np.deg2rad(40), 1,
-                                  np.where(deltas > np.deg2rad(40), 2, 0)))
+        # the turn kind of every exit depends only on the legs' angles: computed once per leg
+        key = (a, id(r.theta))
+        kinds = self._kinds.get(key)
+        if kinds is None:
+            deltas = np.array([self.turn_delta(a, b) if b != a else np.nan
+                               for b in range(r.legs)])
+            kinds = np.where(np.isnan(deltas), -1,
+                             np.where(deltas < -np.deg2rad(40), 1,
+                                      np.where(deltas > np.deg2rad(40), 2, 0)))
+            self._kinds[key] = kinds
         nl = int(r.lanes[a])
         order = [want] + [k for k in (0, 1, 2) if k != want]
         for kind in order:

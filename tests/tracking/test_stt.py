@@ -279,11 +279,14 @@ def test_written_size_smoothing(options, fraction):
     tracker, frame = _clean_run(STTConfig(**{"size_grow_smoothing": 0.0, **options}))
     before = tracker._boxes(np.arange(len(tracker.life)))[:, 3:6]
     det = _with(frame.detections, 0.9)
-    grown = dataclasses.replace(det, boxes=det.boxes * np.array([1, 1, 1, 1.5, 1.5, 1.5, 1]))
+    # a 25 % growth: large enough to measure the filter, small enough that every track still takes
+    # its own detection (the world-v2 checkpoint drops one association at +50 %)
+    growth = 1.25
+    grown = dataclasses.replace(det, boxes=det.boxes * np.array([1, 1, 1, growth, growth, growth, 1]))
     tracker.step(dataclasses.replace(frame, detections=grown))
     assert (tracker.life.misses == 0).all() and len(tracker.life) == len(before)
     after = tracker._boxes(np.arange(len(tracker.life)))[:, 3:6]
-    np.testing.assert_allclose(after - before, fraction * 0.5 * before, rtol=0.05, atol=1e-3)
+    np.testing.assert_allclose(after - before, fraction * (growth - 1) * before, rtol=0.05, atol=1e-3)
 
 
 def test_defaults_are_the_dev_tuned_settings():

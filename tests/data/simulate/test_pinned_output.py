@@ -44,6 +44,7 @@ def segment_digest(seg: Segment) -> str:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(seg.timestamps_micros).tobytes())
     h.update(np.ascontiguousarray(seg.world_from_vehicle).tobytes())
+    assert seg.labels is not None
     _table_digest(h, seg.labels)
     _table_digest(h, seg.detections)
     return h.hexdigest()

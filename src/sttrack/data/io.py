@@ -251,6 +251,20 @@ def umask_mode(directory: bool = False) -> int:
     return (0o777 if directory else 0o666) & ~mask
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Writes a UTF-8 text file under a temporary name in the target folder, then renames it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, umask_mode())
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def atomic_write_table(table: pa.Table, path: Path) -> None:
     """Writes a Parquet file under a temporary name in the target folder, then renames it."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -7,16 +7,14 @@ tracks tables); it computes no metric. Every file is written atomically, PNGs fi
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sttrack.data.io import BoxTable, Segment, umask_mode
+from sttrack.data.io import BoxTable, Segment, write_text_atomic
 from sttrack.report import plots
 from sttrack.report.tables import table_i, table_ii
 
@@ -24,18 +22,6 @@ from sttrack.report.tables import table_i, table_ii
 def _slug(name: str) -> str:
     slug = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-.").lower()
     return slug or "tracker"
-
-
-def _write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def pick_frame(segment: Segment, tracks: BoxTable | None = None, tail_s: float = 2.0) -> int:
@@ -116,8 +102,8 @@ def write_report(
         state_file = "state_over_time.png"
         plots.plot_state_over_time(segment, tracks_by_tracker, out / state_file)
     plots.plot_motp_by_speed(results, out / "motp_by_speed.png", speed_bins_mps=speed_bins_mps)
-    _write_text(out / "table_i.txt", table_i(results, fmt="text"))
-    _write_text(out / "table_ii.txt", table_ii(results, fmt="text"))
+    write_text_atomic(out / "table_i.txt", table_i(results, fmt="text"))
+    write_text_atomic(out / "table_ii.txt", table_ii(results, fmt="text"))
 
     levels = sorted({str(r.get("level")) for r in results.values() if r.get("level") is not None})
     level = f"LEVEL_{'/'.join(levels)}" if levels else "the evaluation's level"
@@ -166,5 +152,5 @@ def write_report(
     for heading, body in sections:
         lines += [f"## {heading}", "", body.rstrip(), ""]
     report = out / "report.md"
-    _write_text(report, "\n".join(lines))
+    write_text_atomic(report, "\n".join(lines))
     return report

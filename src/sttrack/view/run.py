@@ -7,8 +7,6 @@ the first file is written; each file is written under a temporary name and renam
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -17,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sttrack.commands._common import fresh_output_dir
-from sttrack.data.io import BoxTable, DatasetFolder, read_poses, read_table, umask_mode
+from sttrack.data.io import BoxTable, DatasetFolder, read_poses, read_table, write_text_atomic
 from sttrack.data.schema import TableKind
 from sttrack.errors import InputError
 from sttrack.metrics.config import EvalConfig
@@ -26,20 +24,6 @@ from sttrack.view.mcap_writer import write_mcap
 from sttrack.view.scene import build_scene, frame_slice
 
 FORMATS = ("html", "mcap")
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Writes a text file under a temporary name in the target folder, then renames it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _tracks_segments(root: Path, dataset_segments: Sequence[str], data_root: Path) -> list[str]:

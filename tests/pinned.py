@@ -155,16 +155,25 @@ def run_cli_split(work_dir: Path, tracker: str) -> tuple[dict[str, Any], dict[st
     Returns:
         The evaluation JSON and the ``--stats`` JSON.
     """
-    import warnings
-
-    from sttrack.cli import main as cli
-
     data = work_dir / "sim"
     if not data.exists():
         from sttrack.data.simulate import simulate_dataset
 
         simulate_dataset(data, scenes=E2E_SPLIT["scenes"], frames=E2E_SPLIT["frames"],
                          seed=E2E_SPLIT["seed"], detector=E2E_SPLIT["detector"], progress=False)
+    return track_and_eval(data, work_dir, tracker)
+
+
+def track_and_eval(data: Path, work_dir: Path, tracker: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``sttrack track`` then ``sttrack eval`` of one tracker on a dataset folder.
+
+    Returns:
+        The evaluation JSON and the ``--stats`` JSON (files written under ``work_dir``).
+    """
+    import warnings
+
+    from sttrack.cli import main as cli
+
     out = work_dir / f"tracks-{tracker}"
     stats = work_dir / f"stats-{tracker}.json"
     cli(["track", "--data", str(data), "--tracker", tracker, "--out", str(out),

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import json
-import warnings
-
 import pytest
 
-from sttrack.cli import main
 from tests import pinned
 
 
@@ -19,15 +15,7 @@ def _simulate(root, scenes, frames, seed):
 
 
 def _run(data, tmp_path, tracker):
-    out = tmp_path / f"tracks-{tracker}"
-    stats = tmp_path / f"stats-{tracker}.json"
-    main(["track", "--data", str(data), "--tracker", tracker, "--out", str(out),
-          "--stats", str(stats)])
-    result = tmp_path / f"eval-{tracker}.json"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        main(["eval", "--data", str(data), "--tracks", str(out), "--json", str(result)])
-    return json.loads(result.read_text()), json.loads(stats.read_text())
+    return pinned.track_and_eval(data, tmp_path, tracker)
 
 
 def test_small_simulated_split(tmp_path):

@@ -13,12 +13,13 @@ Null motion values are NaN; a null embedding is a row of NaN.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 import pyarrow as pa
@@ -251,18 +252,31 @@ def umask_mode(directory: bool = False) -> int:
     return (0o777 if directory else 0o666) & ~mask
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Writes a UTF-8 text file under a temporary name in the target folder, then renames it."""
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Opens a temporary file in ``path``'s folder; renames it to ``path`` when the block succeeds.
+
+    On any exception (Ctrl-C included) the temporary file is removed, so ``path`` is either the
+    complete new file or untouched. ``mode`` is ``"w"`` (UTF-8 text) or ``"wb"``.
+    """
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.chmod(tmp, umask_mode())
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        encoding = None if "b" in mode else "utf-8"
+        with os.fdopen(fd, mode, encoding=encoding) as f:
+            yield f
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Writes a UTF-8 text file under a temporary name in the target folder, then renames it."""
+    with atomic_open(path) as f:
+        f.write(text)
 
 
 def atomic_write_table(table: pa.Table, path: Path) -> None:

@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import colorsys
 import math
-import os
 import re
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -41,7 +39,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap_protobuf.writer import Writer
 
-from sttrack.data.io import BoxTable, umask_mode
+from sttrack.data.io import BoxTable, atomic_open
 from sttrack.types import ObjectType
 from sttrack.view.events import GT_MISS, PR_FP, PR_MATCHED, PR_UNUSED
 from sttrack.view.scene import Scene
@@ -263,17 +261,8 @@ def scene_messages(scene: Scene) -> Iterator[tuple[str, object, int]]:
 
 def write_mcap(scene: Scene, path: str | Path) -> None:
     """Writes a scene's MCAP file atomically (a temporary name in the target folder, renamed)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())
-    try:
-        with os.fdopen(fd, "wb") as f:
-            writer = Writer(f)
-            for topic, message, ts in scene_messages(scene):
-                writer.write_message(topic, message, log_time=ts * 1000, publish_time=ts * 1000)
-            writer.finish()
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        writer = Writer(f)
+        for topic, message, ts in scene_messages(scene):
+            writer.write_message(topic, message, log_time=ts * 1000, publish_time=ts * 1000)
+        writer.finish()

@@ -85,12 +85,13 @@ def _find(pc_s: np.ndarray, lo: int, hi: int, j: int, s: float) -> int:
 
 
 @numba.njit(cache=True, inline="always")
-def pose(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_h: np.ndarray,
-         pc_k: np.ndarray, j: int, s: float, d0: float, dd: float, s_c: float, len_c: float,
-         v: float, a: float) -> tuple[float, float, float, float, float, float, float]:
-    """Position, heading, velocity and acceleration on piece ``j`` at arc length ``s``.
+def _geometry(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_h: np.ndarray,
+              pc_k: np.ndarray, j: int, s: float, d0: float, dd: float, s_c: float, len_c: float
+              ) -> tuple[float, float, float, float, float, float, float]:
+    """Position, heading and the motion factors ``W`` and ``B`` on piece ``j`` at arc length ``s``.
 
-    The lateral offset is ``d(s) = d0 + dd * smooth((s - s_c) / len_c)``.
+    ``v = s' W`` and ``a = s'' W + s'^2 B`` (see :func:`pose`); the geometry depends on the arc
+    length alone, so a state recorded after the speed is known reuses it.
     """
     sig = s - pc_s[j]
     k = pc_k[j]
@@ -113,8 +114,20 @@ def pose(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_h: np.ndarray,
     bx = -2.0 * k * d_s * ct - nk * st
     by = -2.0 * k * d_s * st + nk * ct
     heading = th + math.atan2(d_s, g) if d_s != 0.0 else th
-    return (x - d * st, y + d * ct, heading, v * wx, v * wy,
-            a * wx + v * v * bx, a * wy + v * v * by)
+    return x - d * st, y + d * ct, heading, wx, wy, bx, by
+
+
+@numba.njit(cache=True, inline="always")
+def pose(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_h: np.ndarray,
+         pc_k: np.ndarray, j: int, s: float, d0: float, dd: float, s_c: float, len_c: float,
+         v: float, a: float) -> tuple[float, float, float, float, float, float, float]:
+    """Position, heading, velocity and acceleration on piece ``j`` at arc length ``s``.
+
+    The lateral offset is ``d(s) = d0 + dd * smooth((s - s_c) / len_c)``.
+    """
+    x, y, heading, wx, wy, bx, by = _geometry(pc_s, pc_x, pc_y, pc_h, pc_k, j, s, d0, dd, s_c,
+                                              len_c)
+    return x, y, heading, v * wx, v * wy, a * wx + v * v * bx, a * wy + v * v * by
 
 
 @numba.njit(cache=True, inline="always")
@@ -163,6 +176,19 @@ def _offset_along(dx_world: float, dy_world: float, cos_h: float, sin_h: float) 
     return cos_h * dx_world + sin_h * dy_world, -sin_h * dx_world + cos_h * dy_world
 
 
+@numba.njit(cache=True, inline="always")
+def _record(out: np.ndarray, t: int, i: int, x: float, y: float, heading: float, wx: float,
+            wy: float, bx: float, by: float, v: float, a: float) -> None:
+    """Writes the state of :func:`pose` from its geometry, speed ``v`` and acceleration ``a``."""
+    out[t, i, 0] = x
+    out[t, i, 1] = y
+    out[t, i, 2] = heading
+    out[t, i, 3] = v * wx
+    out[t, i, 4] = v * wy
+    out[t, i, 5] = a * wx + v * v * bx
+    out[t, i, 6] = a * wy + v * v * by
+
+
 @numba.njit(cache=True)
 def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_h: np.ndarray,
                        pc_k: np.ndarray, off_lo: np.ndarray, off_hi: np.ndarray,
@@ -183,7 +209,6 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
     n = len(s_init)
     road_peds = np.empty(ped_xy.shape[1], np.int64)
     out = np.empty((steps, n, 7))
-    s_now = np.empty(n)
     s = s_init.copy()
     v = v_init.copy()
     acc = np.zeros(n)
@@ -193,6 +218,15 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
     px = np.empty(n)
     py = np.empty(n)
     ph = np.empty(n)
+    gwx = np.empty(n)
+    gwy = np.empty(n)
+    gbx = np.empty(n)
+    gby = np.empty(n)
+    # the grid's buffers, grown when the vehicles spread over more cells (the visit stamps are
+    # unique per vehicle and step, so they never need clearing)
+    cell_start = np.zeros(1, np.int64)
+    fill = np.zeros(0, np.int64)
+    cell_seen = np.zeros(0, np.int64)
     cell_of = np.empty(n, np.int64)
     members = np.empty(n, np.int64)
     cand = np.empty(n, np.int64)
@@ -220,22 +254,27 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                     d0[i] = 0.0
                     dd[i] = 0.0
                 lc_lo[i] = -1
-            r = pose(pc_s, pc_x, pc_y, pc_h, pc_k, cur[i], s[i], d0[i], dd[i], s_c[i], len_c[i],
-                     v[i], acc[i])
-            px[i], py[i], ph[i] = r[0], r[1], r[2]
-            s_now[i] = s[i]
+            # the geometry at the step's start: the recorded state below only adds the speed
+            # and acceleration (s_c may move before then, but only while the lateral change
+            # has not started, where the geometry does not depend on it)
+            px[i], py[i], ph[i], gwx[i], gwy[i], gbx[i], gby[i] = _geometry(
+                pc_s, pc_x, pc_y, pc_h, pc_k, cur[i], s[i], d0[i], dd[i], s_c[i], len_c[i])
         # a uniform grid of the vehicles (counting sort by cell)
         gx0, gy0 = px.min() - 1.0, py.min() - 1.0
         nx = int((px.max() - gx0) / _CELL_M) + 1
         ny = int((py.max() - gy0) / _CELL_M) + 1
-        cell_start = np.zeros(nx * ny + 1, np.int64)
+        n_cells = nx * ny
+        if n_cells + 1 > len(cell_start):
+            cell_start = np.zeros(n_cells + 1, np.int64)
+            fill = np.zeros(n_cells, np.int64)
+            cell_seen = np.zeros(n_cells, np.int64)
+        cell_start[:n_cells + 1] = 0
         for k in range(n):
             cell_of[k] = int((px[k] - gx0) / _CELL_M) * ny + int((py[k] - gy0) / _CELL_M)
             cell_start[cell_of[k] + 1] += 1
-        for c in range(nx * ny):
+        for c in range(n_cells):
             cell_start[c + 1] += cell_start[c]
-        fill = cell_start[:-1].copy()
-        cell_seen = np.zeros(nx * ny, np.int64)
+            fill[c] = cell_start[c]
         for k in range(n):
             members[fill[cell_of[k]]] = k
             fill[cell_of[k]] += 1
@@ -256,10 +295,8 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                             break
                 if not clear:
                     acc[i] = 0.0
-                    r = pose(pc_s, pc_x, pc_y, pc_h, pc_k, cur[i], s[i], d0[i], dd[i], s_c[i],
-                             len_c[i], 0.0, 0.0)
-                    for q in range(7):
-                        out[t, i, q] = r[q]
+                    _record(out, t, i, px[i], py[i], ph[i], gwx[i], gwy[i], gbx[i], gby[i], 0.0,
+                            0.0)
                     continue
                 started[i] = True
             vi = v[i]
@@ -298,6 +335,7 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
             # check, at a fraction of the cost: consecutive samples mostly share cells)
             stamp_id += 1
             t0, tn = tab_lo[i], tab_n[i]
+            cx_prev, cy_prev = -1, -1
             for q in range(_N_SAMPLES):
                 dq = q * _SAMPLE_M
                 if bend:
@@ -308,6 +346,9 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                 uy = (sy - gy0) / _CELL_M - 0.5
                 cx = int(math.floor(ux))
                 cy = int(math.floor(uy))
+                if q > 0 and cx == cx_prev and cy == cy_prev:
+                    continue  # the same 2 x 2 cells as the previous sample: all visited
+                cx_prev, cy_prev = cx, cy
                 for ax in range(max(cx, 0), min(cx + 2, nx)):
                     for ay in range(max(cy, 0), min(cy + 2, ny)):
                         c = ax * ny + ay
@@ -346,10 +387,12 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                             continue
                     elif abs(dy) > margin + 0.55 * k_max * dist * dist:
                         continue
-                    # the path turns by at most k_max * dist before reaching j
-                    if k_max * dist < 1.5 and math.cos(ph[j] - ph[i]) < math.cos(
-                            k_max * dist + 1.4):
-                        continue
+                    # the path turns by at most k_max * dist before reaching j (the bound's
+                    # cosine, cos(k_max dist + 1.4) <= cos(1.4) < 0.2, only when it can decide)
+                    if k_max * dist < 1.5:
+                        cos_ij = math.cos(ph[j] - ph[i])
+                        if cos_ij < 0.2 and cos_ij < math.cos(k_max * dist + 1.4):
+                            continue
                     ahead, dy, hq = _along_path(tab_x, tab_y, tab_h, t0, tn, s[i], d0[i], dd[i],
                                                 s_c[i], len_c[i], dist, px[j], py[j])
                     if abs(dy) > lat:
@@ -459,10 +502,7 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                 v_new = 0.0
             # the recorded state: pose at the start of the step with the acceleration applied
             # over it (s_c may have moved, but only while the lane change had not started)
-            r = pose(pc_s, pc_x, pc_y, pc_h, pc_k, cur[i], s_now[i], d0[i], dd[i], s_c[i],
-                     len_c[i], vi, a_new)
-            for q in range(7):
-                out[t, i, q] = r[q]
+            _record(out, t, i, px[i], py[i], ph[i], gwx[i], gwy[i], gbx[i], gby[i], vi, a_new)
             s[i] += vi * dt + 0.5 * a_new * dt * dt
             v[i] = v_new
             acc[i] = a_new

@@ -40,8 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # skipped, so that older and newer trees profile alike).
 PHASES: dict[str, tuple[str, ...]] = {
     "features": ("detections_in_world", "world_records", "frame_free_features",
-                 "write_frame_features", "reference_yaw", "_history_features",
-                 "_pair_features"),
+                 "write_frame_features", "reference_yaw", "history_frame_features",
+                 "pair_frame_features"),
     "context search": ("_context_pairs",),
     "assignment": ("assign_pairs",),
     "output": ("states_to_world", "tracks_table"),

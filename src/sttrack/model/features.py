@@ -36,11 +36,13 @@ serves data with and without them.
 States ``[x, y, vx, vy, ax, ay]`` are expressed in the same reference frame (position relative to
 the origin); :func:`states_to_reference` and :func:`states_to_world` convert them.
 
-This module is numpy only; torch conversions live in :mod:`sttrack.model.modules`.
+This module is numpy (and numba, for the online tracker's compiled versions at the end) only; torch
+conversions live in :mod:`sttrack.model.modules`.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from sttrack.types import Float32Array, FloatArray
@@ -315,4 +317,130 @@ def _rotate_states(states: FloatArray, cos: FloatArray, sin: FloatArray) -> Floa
     out = np.empty(np.broadcast_shapes(states.shape, cos.shape[:-1] + (6,)))
     out[..., 0::2] = cos * x - sin * y
     out[..., 1::2] = sin * x + cos * y
+    return out
+
+
+# Compiled versions of the feature functions for the online tracker (issue 14). They compute the
+# same float64 operations in the same order as the numpy functions above (no fast-math, so no
+# contraction into fused multiply-adds; numba's sin, cos, hypot and float modulo give the same
+# bits as numpy's here), in one pass over the rows instead of ~40 numpy calls on small arrays.
+# tests/model/test_features_fast.py checks them against the numpy functions.
+
+
+@numba.njit(cache=True)
+def _write_row(out: Float32Array, rec: FloatArray, dt: float, ox: float, oy: float, oz: float,
+               c: float, s: float, yaw: float) -> None:
+    """:func:`write_frame_features` for one detection (``out``: (C,), ``rec``: (13,))."""
+    rx, ry, rz = rec[0] - ox, rec[1] - oy, rec[2] - oz
+    out[0] = (c * rx + s * ry) / POS_SCALE_M
+    out[1] = (c * ry - s * rx) / POS_SCALE_M
+    out[2] = rz / POS_SCALE_M
+    heading = rec[6] - yaw
+    out[6] = np.sin(heading)
+    out[7] = np.cos(heading)
+    m0 = c * rec[7] + s * rec[8]
+    m1 = c * rec[8] - s * rec[7]
+    m2 = c * rec[9] + s * rec[10]
+    m3 = c * rec[10] - s * rec[9]
+    out[COL_MOTION_FLAG] = 1.0 if np.isfinite(m0) and np.isfinite(m1) else 0.0
+    out[8] = (m0 if np.isfinite(m0) else 0.0) / VEL_SCALE_MPS
+    out[9] = (m1 if np.isfinite(m1) else 0.0) / VEL_SCALE_MPS
+    out[10] = (m2 if np.isfinite(m2) else 0.0) / ACC_SCALE_MPS2
+    out[11] = (m3 if np.isfinite(m3) else 0.0) / ACC_SCALE_MPS2
+    out[COL_DT] = dt
+
+
+@numba.njit(cache=True)
+def _reference_yaw_one(rec: FloatArray, valid: np.ndarray) -> float:
+    """:func:`reference_yaw` of one history (``rec``: (T, 13), ``valid``: (T,))."""
+    heading = rec[0, 6]
+    sx, sy = rec[0, 7], rec[0, 8]
+    detector_course = (np.isfinite(sx) and np.isfinite(sy)
+                       and np.hypot(sx, sy) >= COURSE_MIN_SPEED_MPS)
+    last = len(valid) - 1  # the oldest valid slot (argmax of the reversed mask: T - 1 if none)
+    for j in range(len(valid) - 1, -1, -1):
+        if valid[j]:
+            last = j
+            break
+    shx, shy = rec[0, 0] - rec[last, 0], rec[0, 1] - rec[last, 1]
+    moved = np.hypot(shx, shy) >= COURSE_MIN_DISPLACEMENT_M
+    cx, cy = (sx, sy) if detector_course else (shx, shy)
+    along = np.cos(heading) * cx + np.sin(heading) * cy
+    yaw = heading + np.pi if (detector_course or moved) and along < 0.0 else heading
+    return (yaw + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True)
+def history_frame_features(
+    hist_static: Float32Array, hist_rec: FloatArray, hist_time: FloatArray,
+    hist_valid: np.ndarray, t_eff: int, t_now: float,
+) -> tuple[Float32Array, Float32Array, FloatArray, FloatArray]:
+    """The tracker's history features at query time ``t_now``, in each track's reference frame.
+
+    Equals, on the first ``t_eff`` slots: origin = the slot-0 detection's position,
+    ``yaw = reference_yaw(hist_rec, hist_valid)``, ``dt = where(valid, hist_time - t_now, 0)``,
+    ``feats = hist_static`` completed by :func:`write_frame_features` with those, and zero rows
+    for invalid slots.
+
+    Args:
+        hist_static: (M, T, C) frame-free features (:func:`frame_free_features`).
+        hist_rec: (M, T, 13) world-frame records, most recent first.
+        hist_valid: (M, T) bool; slot 0 must be valid.
+        hist_time: (M, T) detection times, seconds.
+        t_eff: slots to use (<= T).
+        t_now: query time, seconds.
+
+    Returns:
+        (M, t_eff, C) float32 features, (M, t_eff) float32 time offsets (0 where invalid),
+        (M, 3) origins and (M,) reference yaws.
+    """
+    m, c_dim = hist_static.shape[0], hist_static.shape[2]
+    feats = np.zeros((m, t_eff, c_dim), np.float32)
+    dt = np.zeros((m, t_eff), np.float32)
+    origin = np.empty((m, 3))
+    yaw = np.empty(m)
+    for i in range(m):
+        y = _reference_yaw_one(hist_rec[i, :t_eff], hist_valid[i, :t_eff])
+        yaw[i] = y
+        ox, oy, oz = hist_rec[i, 0, 0], hist_rec[i, 0, 1], hist_rec[i, 0, 2]
+        origin[i, 0], origin[i, 1], origin[i, 2] = ox, oy, oz
+        c, s = np.cos(y), np.sin(y)
+        for j in range(t_eff):
+            if not hist_valid[i, j]:
+                continue
+            d = hist_time[i, j] - t_now
+            dt[i, j] = d
+            feats[i, j] = hist_static[i, j]
+            _write_row(feats[i, j], hist_rec[i, j], d, ox, oy, oz, c, s, y)
+    return feats, dt, origin, yaw
+
+
+@numba.njit(cache=True)
+def pair_frame_features(static: Float32Array, rec: FloatArray, cols: np.ndarray,
+                        rows: np.ndarray, dt: float, origin: FloatArray,
+                        yaw: FloatArray) -> Float32Array:
+    """Features of context pairs: detection ``cols[p]`` in the frame of track ``rows[p]``.
+
+    Equals ``out = static[cols]`` completed by ``write_frame_features(out, rec[cols],
+    full(P, dt), origin[rows], yaw[rows])``.
+
+    Args:
+        static: (N, C) frame-free features of the frame's detections.
+        rec: (N, 13) their world-frame records.
+        cols: (P,) detection of each pair.
+        rows: (P,) track of each pair.
+        dt: detection time minus the tracks' query time, seconds.
+        origin: (M, 3) the tracks' reference points.
+        yaw: (M,) the tracks' reference yaws.
+
+    Returns:
+        (P, C) float32 features.
+    """
+    out = np.empty((len(cols), static.shape[1]), np.float32)
+    for p in range(len(cols)):
+        i, j = rows[p], cols[p]
+        out[p] = static[j]
+        y = yaw[i]
+        _write_row(out[p], rec[j], dt, origin[i, 0], origin[i, 1], origin[i, 2], np.cos(y),
+                   np.sin(y), y)
     return out

@@ -51,10 +51,10 @@ from sttrack.model.features import (
     WORLD_DIM,
     feature_dim,
     frame_free_features,
-    reference_yaw,
+    history_frame_features,
+    pair_frame_features,
     states_to_world,
     world_records,
-    write_frame_features,
 )
 from sttrack.model.modules import STTModel, inference_module
 from sttrack.tracking.association import assign_pairs
@@ -385,9 +385,7 @@ class STTTracker:
             pred, rec[:, :2], self.life.types, types, usable, self.radius, self.context_size)
         if len(rows) == 0:
             return None
-        feats = static[cols]
-        write_frame_features(feats, rec[cols], np.full(len(cols), dt), self.origin[rows],
-                             self.yaw_ref[rows])
+        feats = pair_frame_features(static, rec, cols, rows, dt, self.origin, self.yaw_ref)
         with torch.inference_mode():
             logits = self.inference.association_logits(
                 self.query.index_select(0, torch.from_numpy(active)), torch.from_numpy(feats),
@@ -465,16 +463,11 @@ class STTTracker:
             return
         t_eff = int(self.hist_valid.sum(axis=1).max())
         valid = self.hist_valid[:, :t_eff]
-        self.origin = self.hist_rec[:, 0, :3].copy()
-        self.yaw_ref = reference_yaw(self.hist_rec[:, :t_eff], valid)
-        dt = np.where(valid, self.hist_time[:, :t_eff] - t_now, 0.0)
-        feats = self.hist_static[:, :t_eff].copy()
-        write_frame_features(feats, self.hist_rec[:, :t_eff], dt, self.origin[:, None, :],
-                             self.yaw_ref[:, None])
-        feats[~valid] = 0.0
+        feats, dt, self.origin, self.yaw_ref = history_frame_features(
+            self.hist_static, self.hist_rec, self.hist_time, self.hist_valid, t_eff, t_now)
         with torch.inference_mode():
             q, state = self.inference(torch.from_numpy(feats), torch.from_numpy(valid),
-                                      torch.from_numpy(dt.astype(np.float32)))
+                                      torch.from_numpy(dt))
             state_ref = state.numpy().astype(np.float64)
         self.query = q
         self.state_w = states_to_world(state_ref, self.origin, self.yaw_ref)

@@ -1,0 +1,72 @@
+"""The tracker's compiled per-frame helpers give the outputs of the numpy reference (issue 14).
+
+The online tracker builds its features with compiled kernels
+(:func:`sttrack.model.features.history_frame_features`, :func:`pair_frame_features`) instead of
+the numpy functions training uses (:func:`reference_yaw`, :func:`write_frame_features`). Here the
+whole tracker runs a seeded segment twice, once with the numpy functions swapped back in, and its
+written tables must agree row for row (same ids; numbers within float32 rounding of one feature
+bit, which the kernels do not even use on this platform).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import sttrack.tracking.stt as stt
+from sttrack.model import features as F
+from sttrack.model.checkpoint import load_model
+from sttrack.model.modules import ModelConfig, STTModel
+from tests.training.synthetic import labelled_segment
+
+
+def _history_reference(hist_static, hist_rec, hist_time, hist_valid, t_eff, t_now):
+    valid = hist_valid[:, :t_eff]
+    origin = hist_rec[:, 0, :3].copy()
+    yaw = F.reference_yaw(hist_rec[:, :t_eff], valid)
+    dt = np.where(valid, hist_time[:, :t_eff] - t_now, 0.0)
+    feats = hist_static[:, :t_eff].copy()
+    F.write_frame_features(feats, hist_rec[:, :t_eff], dt, origin[:, None, :], yaw[:, None])
+    feats[~valid] = 0.0
+    return feats, dt.astype(np.float32), origin, yaw
+
+
+def _pair_reference(static, rec, cols, rows, dt, origin, yaw):
+    feats = static[cols]
+    F.write_frame_features(feats, rec[cols], np.full(len(cols), dt), origin[rows], yaw[rows])
+    return feats
+
+
+def _model() -> STTModel:
+    path = stt.packaged_checkpoint_path()
+    if path.is_file():
+        return load_model(path)[0]
+    torch.manual_seed(0)
+    return STTModel(ModelConfig(appearance_dim=16)).eval()
+
+
+def _run(model, segment) -> list:
+    tracker = stt.STTTracker(model, stt.STTConfig())
+    return [tracker.step(frame) for frame in segment.frames()]
+
+
+@pytest.mark.parametrize(("objects", "fp", "seed"), [(40, 20.0, 11), (8, 2.0, 12)],
+                         ids=["dense", "sparse"])
+def test_step_outputs_equal_the_numpy_reference(objects, fp, seed, monkeypatch):
+    model = _model()
+    seg = labelled_segment(frames=30, objects=objects, seed=seed, fp_per_frame=fp,
+                           feature_dim=model.config.appearance_dim, miss_rate=0.15)
+    got = _run(model, seg)
+    monkeypatch.setattr(stt, "history_frame_features", _history_reference)
+    monkeypatch.setattr(stt, "pair_frame_features", _pair_reference)
+    want = _run(model, seg)
+    rows = 0
+    for g, w in zip(got, want, strict=True):
+        assert list(g.object_ids) == list(w.object_ids)
+        np.testing.assert_array_equal(g.types, w.types)
+        for name in ("boxes", "speed", "accel", "scores"):
+            np.testing.assert_allclose(getattr(g, name), getattr(w, name), rtol=0, atol=1e-6,
+                                       err_msg=name)
+        rows += len(g)
+    assert rows > 30 * objects // 2  # the comparison saw tracks, not empty frames

@@ -23,9 +23,9 @@ from typing import IO, Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from sttrack.data import arrow_numpy
 from sttrack.data.schema import SIM_PREFIX, TableKind, features_type, schema_for
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import wrap_angle
@@ -391,15 +391,14 @@ def column_as(table: pa.Table, name: str, expected: pa.DataType, path: Path) -> 
 def _no_nulls(col: pa.ChunkedArray, name: str, path: Path) -> None:
     if col.null_count:
         raise InputError("null value", path=path, column=name,
-                         row=_first_row(col.is_null().to_numpy(zero_copy_only=False)))
+                         row=_first_row(arrow_numpy.is_null(col)))
 
 
 def _float_column(table: pa.Table, name: str, path: Path, nullable: bool) -> np.ndarray:
     col = column_as(table, name, pa.float64(), path)
     if not nullable:
         _no_nulls(col, name, path)
-    values = pc.fill_null(col, np.nan).to_numpy() if col.null_count else col.to_numpy()
-    values = np.asarray(values, dtype=np.float64)
+    values = arrow_numpy.to_numpy(col)  # float64, NaN where null
     bad = ~np.isfinite(values) if not nullable else np.isinf(values)
     if bad.any():
         raise InputError(f"non-finite value {values[bad][0]}", path=path, column=name,
@@ -424,18 +423,18 @@ def _check_segment(table: pa.Table, path: Path, segment: str | None) -> str:
     _no_nulls(col, "segment", path)
     name = segment if segment is not None else path.stem
     if len(col):
-        values = col.to_numpy(zero_copy_only=False)
-        bad = values != name
+        bad = ~arrow_numpy.equals(col, name)
         if bad.any():
-            raise InputError(f"segment {values[bad][0]!r} differs from the file's segment "
-                             f"{name!r}", path=path, column="segment", row=_first_row(bad))
+            r = _first_row(bad)
+            raise InputError(f"segment {col[r].as_py()!r} differs from the file's segment "
+                             f"{name!r}", path=path, column="segment", row=r)
     return name
 
 
 def _timestamps(table: pa.Table, path: Path, strict: bool) -> np.ndarray:
     col = column_as(table, "timestamp_micros", pa.int64(), path)
     _no_nulls(col, "timestamp_micros", path)
-    ts = col.to_numpy()
+    ts = arrow_numpy.numbers(col)
     step = np.diff(ts)
     bad = step <= 0 if strict else step < 0
     if bad.any():
@@ -457,10 +456,7 @@ def read_poses(path: str | Path, segment: str | None = None) -> tuple[str, np.nd
     ts = _timestamps(table, path, strict=True)
     col = column_as(table, "world_from_vehicle", pa.list_(pa.float64(), 16), path)
     _no_nulls(col, "world_from_vehicle", path)
-    flat = pc.list_flatten(col).to_numpy(zero_copy_only=False)
-    if len(flat) != 16 * len(ts):
-        raise InputError("each pose needs 16 values", path=path, column="world_from_vehicle")
-    poses = np.asarray(flat, np.float64).reshape(-1, 4, 4)
+    poses = arrow_numpy.list_values(col).reshape(-1, 4, 4)  # 16 per row: column_as cast it
     bad = ~np.isfinite(poses).all(axis=(1, 2)) | np.any(
         np.abs(poses[:, 3] - [0.0, 0.0, 0.0, 1.0]) > 1e-9, axis=1)
     rot = poses[:, :3, :3]
@@ -510,7 +506,7 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
     boxes[:, 6] = wrap_angle(boxes[:, 6])
     type_col = column_as(table, "type", pa.int8(), path)
     _no_nulls(type_col, "type", path)
-    types = type_col.to_numpy().astype(np.int8)
+    types = arrow_numpy.numbers(type_col)
     bad = ~np.isin(types, _VALID_TYPES)
     if bad.any():
         raise InputError(f"unknown object type {types[bad][0]} (Waymo enum: 0 unknown, "
@@ -522,14 +518,14 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
     if kind in (TableKind.LABELS, TableKind.TRACKS):
         id_col = column_as(table, "object_id", pa.string(), path)
         _no_nulls(id_col, "object_id", path)
-        ids = np.asarray(id_col.to_numpy(zero_copy_only=False), dtype=object)
+        ids = arrow_numpy.strings(id_col)
         if kind is TableKind.LABELS:
             _check_unique_ids(ts, types, ids, path)
         kwargs["object_ids"] = ids
     if kind in (TableKind.DETECTIONS, TableKind.TRACKS):
         score_col = column_as(table, "score", pa.float32(), path)
         _no_nulls(score_col, "score", path)
-        scores = score_col.to_numpy().astype(np.float32)
+        scores = arrow_numpy.numbers(score_col)
         bad = ~((scores >= 0) & (scores <= 1))
         if bad.any():
             raise InputError(f"score {scores[bad][0]} outside [0, 1]", path=path, column="score",
@@ -540,11 +536,11 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
     if kind is TableKind.LABELS:
         pts = column_as(table, "num_lidar_points", pa.int32(), path)
         _no_nulls(pts, "num_lidar_points", path)
-        points = pts.to_numpy().astype(np.int32)
+        points = arrow_numpy.numbers(pts)
         kwargs["num_lidar_points"] = points
         diff = column_as(table, "difficulty", pa.int8(), path)
         _no_nulls(diff, "difficulty", path)
-        d = diff.to_numpy().astype(np.int8)
+        d = arrow_numpy.numbers(diff)
         bad = ~np.isin(d, [0, 1, 2])
         if bad.any():
             raise InputError(f"difficulty {d[bad][0]} not in 0, 1, 2", path=path,
@@ -559,10 +555,9 @@ def read_table(path: str | Path, kind: TableKind, segment: str | None = None) ->
         if name.startswith(SIM_PREFIX):
             col = table.column(name)
             if pa.types.is_fixed_size_list(col.type):
-                extra[name] = np.asarray(pc.list_flatten(col).to_numpy(zero_copy_only=False)
-                                         ).reshape(n, col.type.list_size)
+                extra[name] = arrow_numpy.list_values(col)
             else:
-                extra[name] = col.to_numpy(zero_copy_only=False)
+                extra[name] = arrow_numpy.to_numpy(col)
     return BoxTable(
         timestamps_micros=ts.astype(np.int64),
         boxes=boxes,
@@ -585,14 +580,12 @@ def _read_features(table: pa.Table, path: Path) -> np.ndarray:
         raise InputError(f"has type {col.type}, expected fixed_size_list<float32>", path=path,
                          column="features")
     dim = col.type.list_size
-    col = col.combine_chunks()
-    valid = ~col.is_null().to_numpy(zero_copy_only=False)
+    valid = ~arrow_numpy.is_null(col)
     out = np.full((n, dim), np.nan, np.float32)
     if dim and valid.any():
-        # Null rows still occupy `dim` slots in the child array of a fixed-size list.
-        child = col.values.cast(pa.float32()).to_numpy(zero_copy_only=False)
-        child = np.asarray(child, np.float32).reshape(-1, dim)[col.offset:col.offset + n]
-        out[valid] = child[valid]
+        if col.type.value_type != pa.float32():
+            col = column_as(table, "features", features_type(dim), path)
+        out[valid] = arrow_numpy.list_values(col)[valid]
         bad = valid & ~np.isfinite(out).all(axis=1)
         if bad.any():
             raise InputError("non-finite embedding value", path=path, column="features",

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from sttrack.commands._common import parallel_map
 from sttrack.data.io import BoxTable, DatasetFolder, read_poses, read_table
@@ -350,6 +349,27 @@ def _phase2(name: str, *, data_dir: str, tracks_dir: str, level: int, config: Ev
     return _segment_result(seqs, level, config, identity_cutoffs, clear=False)
 
 
+class _NoBar:
+    """Stands in for a disabled tqdm bar, so that ``--no-progress`` does not import tqdm."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def update(self, n: int = 1) -> None:
+        """Does nothing."""
+
+
+def _progress_bar(total: int, desc: str, enabled: bool) -> Any:
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="seg")
+
+
 def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int = 2,
                     workers: int = 1, progress: bool = True, config: EvalConfig | None = None,
                     segments: list[str] | None = None) -> EvalResult:
@@ -406,7 +426,7 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
     cache = _SequenceCache()
     first = EvalResult.zeros(level, config)
     duplicates: dict[str, int] = {}
-    with tqdm(total=len(names), desc="eval: MOTA sweep", unit="seg", disable=not progress) as bar:
+    with _progress_bar(len(names), "eval: MOTA sweep", progress) as bar:
         for name, result, seqs, n_duplicates in parallel_map(partial(_phase1, **common), names,
                                                              workers):
             first = first.merge(result)
@@ -416,7 +436,7 @@ def evaluate_folder(data_dir: str | Path, tracks_dir: str | Path, *, level: int 
     _warn_duplicates(duplicates, str(tracks_root))
     cutoffs = first.best_cutoffs()
     second = EvalResult.zeros(level, config, cutoffs)
-    with tqdm(total=len(names), desc="eval: IDF1/HOTA", unit="seg", disable=not progress) as bar:
+    with _progress_bar(len(names), "eval: IDF1/HOTA", progress) as bar:
         again: list[str] = []
         for name in names:
             kept = cache.pop(name)

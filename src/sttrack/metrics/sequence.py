@@ -11,7 +11,6 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
-import pyarrow as pa
 
 from sttrack.data.io import BoxTable
 from sttrack.geometry.iou import bev_corners
@@ -180,10 +179,10 @@ def gt_levels(table: BoxTable) -> np.ndarray:
 
 def id_codes(object_ids: np.ndarray) -> np.ndarray:
     """(R,) int64 codes of string ids: equal ids get equal codes (order of first appearance)."""
-    if len(object_ids) == 0:
-        return np.zeros(0, np.int64)
-    encoded = pa.array(object_ids, type=pa.string()).dictionary_encode()
-    return np.asarray(encoded.indices.to_numpy(zero_copy_only=False), np.int64)
+    # Dicts, not pyarrow's dictionary_encode: pa.array() of Python objects imports pandas.
+    ids = object_ids.tolist() if isinstance(object_ids, np.ndarray) else list(object_ids)
+    code = {i: k for k, i in enumerate(dict.fromkeys(ids))}  # in order of first appearance
+    return np.array([code[i] for i in ids], np.int64).reshape(len(ids))
 
 
 def first_per_frame(timestamps_micros: np.ndarray, codes: np.ndarray,

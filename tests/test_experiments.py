@@ -261,22 +261,81 @@ def test_cli_flags_override_the_config_file(tmp_path, capsys):
     assert "train-weak --scenes 4 --frames 200 --seed 1000 --detector weak" in script
 
 
+def _stat(pid: int) -> list[str] | None:
+    """The fields of ``/proc/PID/stat`` after the command name (state first), None if gone."""
+    from pathlib import Path
+
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def _children(pid: int) -> dict[int, str]:
+    """The live (not yet exited) child processes of ``pid``: process id -> start time."""
+    from pathlib import Path
+
+    out = {}
+    for path in Path("/proc").glob("[0-9]*/stat"):
+        fields = _stat(int(path.parent.name))
+        if fields is not None and int(fields[1]) == pid and fields[0] != "Z":
+            out[int(path.parent.name)] = fields[19]
+    return out
+
+
+def _exits(pid: int, started: str, within_s: float = 10.0) -> bool:
+    """Whether the process ``pid`` that started at ``started`` exits within ``within_s``.
+
+    Exited means gone, a zombie (its files, the pipes among them, are closed), or the id taken by
+    a newer process. SIGKILL takes effect when the killed process is next scheduled, so a process
+    may still be on its way out when its pipes reach EOF: the state is polled, not read once.
+    """
+    import time
+
+    deadline = time.monotonic() + within_s
+    while True:
+        fields = _stat(pid)
+        if fields is None or fields[0] == "Z" or fields[19] != started:
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("workers", [1, 2], ids=["1 worker", "2 workers"])
 def test_sigterm_removes_the_staging_folder(tmp_path, workers):
+    """The signal is sent once the run is in a known state, not after a guessed sleep: with one
+    worker once the staging folder exists, with two once both pool workers have been forked (the
+    path whose workers could outlive the run and keep stderr open)."""
+    import os
     import signal
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "sttrack.cli", "experiment", "table1", "--out",
                              str(tmp_path / "o"), "--val-scenes", "50", "--workers", str(workers)],
                             stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not list(tmp_path.glob(".o.*")) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert list(tmp_path.glob(".o.*")), "the run never started"
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "sttrack: aborted"
-    assert not list(tmp_path.glob(".o.*")) and not (tmp_path / "o").exists()
+    try:
+        deadline = time.monotonic() + 300  # a bound on a cold start of a loaded machine, no timing
+        pool: dict[int, str] = {}
+        while time.monotonic() < deadline and proc.poll() is None:
+            pool = _children(proc.pid)
+            if list(tmp_path.glob(".o.*")) and len(pool) == (workers if workers > 1 else 0):
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail(f"the run never reached its {workers}-worker stage")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)  # EOF on stderr: no worker holds it any more
+        assert proc.returncode == 130 and err.strip().splitlines()[-1] == "sttrack: aborted"
+        assert not list(tmp_path.glob(".o.*")) and not (tmp_path / "o").exists()
+        assert all(_exits(pid, started) for pid, started in pool.items()), \
+            "a pool worker outlived the run"
+    finally:
+        proc.kill()
+        for pid, started in pool.items():  # a failed run leaves no orphan behind
+            if not _exits(pid, started, within_s=0.0):
+                os.kill(pid, signal.SIGKILL)
 
 
 _UNREGISTERED_WORKER = """
@@ -293,6 +352,7 @@ time.sleep(120)
 """
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sigterm_kills_workers_multiprocessing_has_not_registered():
     """The [2 workers] case above hung now and then: a pool worker forked just before the signal
     was not in ``multiprocessing.active_children()``, outlived the run and kept stderr open."""
@@ -303,10 +363,12 @@ def test_sigterm_kills_workers_multiprocessing_has_not_registered():
     proc = subprocess.Popen([sys.executable, "-c", _UNREGISTERED_WORKER],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     child = int(proc.stdout.readline())
+    started = _children(proc.pid)[child]
     try:
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=30)  # EOF on stderr: no process holds it any more
         assert proc.returncode == 130 and err.strip().splitlines()[-1] == "sttrack: aborted"
+        assert _exits(child, started), "the unregistered worker outlived the run"
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(child, signal.SIGKILL)

@@ -235,12 +235,13 @@ class STTConfig(FrozenConfig):
             a detection matched this frame starts no track (0: off).
     """
 
-    # Defaults: `sttrack tune --tracker stt` on the dev split (seed 2000, 6 segments x 200 frames,
-    # shipped checkpoint, calibrated strong profile; 62 trials, objective 0.7029 -> 0.7111 from a
-    # start chosen on the same split); see docs/stt.md "Tuning the tracker settings".
-    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.8, min_hits=2, max_age=30,
-                                                 max_coast_output=6, score_decay=0.3)
-    assoc_threshold: float = 0.1
+    # Defaults: `sttrack tune --tracker stt` on the world-v2 dev split (seed 2000, strong profile,
+    # the shipped world-v2 checkpoint): one round on 6 segments x 200 frames from the previous
+    # defaults (61 trials, objective 0.6067 -> 0.6185), then one on all 10 (0.6162 -> 0.6177);
+    # see docs/stt.md "Tuning the tracker settings".
+    lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.5, min_hits=2, max_age=30,
+                                                 max_coast_output=2, score_decay=0.3)
+    assoc_threshold: float = 0.2
     min_score: float = 0.1
     class_min_score: tuple[float, float, float] = (0.5, 0.0, 0.0)
     context_radius_m: float = 0.0
@@ -250,11 +251,11 @@ class STTConfig(FrozenConfig):
     align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
     torchscript: bool = True
-    two_stage: bool = True
+    two_stage: bool = False
     high_score: float = 0.7
     score_mode: str = "association"
     birth_suppress_prob: float = 0.2
-    birth_min_dist_m: float = 1.0
+    birth_min_dist_m: float = 0.0
     size_smoothing: float = 0.05
     size_grow_smoothing: float = 0.8
     position_smoothing: float = 0.5

@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import numba
 import numpy as np
 
 from sttrack.data.simulate.config import SimConfig
@@ -77,6 +78,53 @@ def advance(x: np.ndarray, y: np.ndarray, h: np.ndarray, k: np.ndarray, ds: np.n
     return x + chord * np.cos(hm), y + chord * np.sin(hm), h + k * ds
 
 
+@numba.njit(cache=True)
+def _segment_cumsum(values: np.ndarray, offsets: np.ndarray, exclusive: bool) -> np.ndarray:
+    """Cumulative sums restarting at every segment ``offsets[c]:offsets[c + 1]``.
+
+    The sums run in order, as ``np.cumsum`` of each segment alone does (bit for bit);
+    ``exclusive`` shifts them by one (``[0, v0, v0 + v1, ...]``).
+    """
+    out = np.empty_like(values)
+    for c in range(len(offsets) - 1):
+        acc = 0.0
+        for i in range(offsets[c], offsets[c + 1]):
+            if exclusive:
+                out[i] = acc if i > offsets[c] else 0.0
+                acc = acc + values[i] if i > offsets[c] else values[i]
+            else:
+                acc = acc + values[i] if i > offsets[c] else values[i]
+                out[i] = acc
+    return out
+
+
+def chain_pieces(x0: np.ndarray, y0: np.ndarray, h0: np.ndarray, k: np.ndarray,
+                 length: np.ndarray, flag: np.ndarray, offsets: np.ndarray) -> list[Curve]:
+    """:meth:`Curve.from_pieces` of C curves at once (the same arithmetic, element for element).
+
+    Args:
+        x0: (C,) start x of each curve.
+        y0: (C,) start y.
+        h0: (C,) start heading.
+        k: (Q,) curvature of the pieces of all curves, curve ``c`` holding
+            ``offsets[c]:offsets[c + 1]``.
+        length: (Q,) their lengths.
+        flag: (Q,) int8 their flags.
+        offsets: (C + 1,) int.
+    """
+    offsets = np.asarray(offsets, np.int64)
+    counts = np.diff(offsets)
+    kl = k * length
+    h = np.repeat(h0, counts) + _segment_cumsum(kl, offsets, True)
+    chord = length * _sinc(0.5 * k * length)
+    hm = h + 0.5 * k * length
+    x = np.repeat(x0, counts) + _segment_cumsum(chord * np.cos(hm), offsets, True)
+    y = np.repeat(y0, counts) + _segment_cumsum(chord * np.sin(hm), offsets, True)
+    return [Curve(x[a:b].copy(), y[a:b].copy(), h[a:b].copy(), k[a:b].copy(),
+                  length[a:b].copy(), flag[a:b].copy())
+            for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
+
+
 @dataclasses.dataclass(frozen=True)
 class Curve:
     """A chain of P constant-curvature pieces.
@@ -100,14 +148,9 @@ class Curve:
                     flag: np.ndarray | None = None) -> Curve:
         """Chains pieces of curvature ``k`` and ``length`` from the pose ``(x0, y0, h0)``."""
         k = np.asarray(k, float)
-        length = np.asarray(length, float)
-        h = h0 + np.concatenate([[0.0], np.cumsum(k * length)[:-1]])
-        chord = length * _sinc(0.5 * k * length)
-        hm = h + 0.5 * k * length
-        x = x0 + np.concatenate([[0.0], np.cumsum(chord * np.cos(hm))[:-1]])
-        y = y0 + np.concatenate([[0.0], np.cumsum(chord * np.sin(hm))[:-1]])
         f = np.zeros(len(k), np.int8) if flag is None else np.asarray(flag, np.int8)
-        return Curve(x, y, h, k, length, f)
+        return chain_pieces(np.array([x0], float), np.array([y0], float), np.array([h0], float),
+                            k, np.asarray(length, float), f, np.array([0, len(k)]))[0]
 
     @property
     def total(self) -> float:
@@ -229,45 +272,82 @@ def rounded_polyline(points: np.ndarray, frac: float = 0.9, radius_max_m: float 
         no turn are exact).
     """
     p = np.asarray(points, float)
-    e = np.diff(p, axis=0)
+    curves, vertex_s = rounded_polylines(p, np.array([0, len(p)]), frac, radius_max_m,
+                                         segment_flags, tangent_cap_m)
+    return curves[0], vertex_s
+
+
+def rounded_polylines(points: np.ndarray, offsets: np.ndarray, frac: float = 0.9,
+                      radius_max_m: float = FAR, segment_flags: np.ndarray | None = None,
+                      tangent_cap_m: np.ndarray | None = None) -> tuple[list[Curve], np.ndarray]:
+    """:func:`rounded_polyline` of C polylines at once (the same arithmetic, element for element).
+
+    Args:
+        points: (V, 2) the vertices of all polylines, polyline ``c`` holding
+            ``offsets[c]:offsets[c + 1]`` (at least 2 each).
+        offsets: (C + 1,) int.
+        frac: as for :func:`rounded_polyline`.
+        radius_max_m: as for :func:`rounded_polyline`.
+        segment_flags: (V - C,) flags of the segments of all polylines, in order.
+        tangent_cap_m: (V,) optional cap of each vertex's tangent length.
+
+    Returns:
+        The C curves and (V,) arc length at each vertex within its curve.
+    """
+    p = np.asarray(points, float)
+    v_off = np.asarray(offsets, np.int64)
+    n_poly = len(v_off) - 1
+    m_v = np.diff(v_off)  # vertices per polyline
+    # segments: polyline c holds seg_off[c]:seg_off[c + 1]; segment g starts at vertex g + c
+    seg_off = v_off - np.arange(n_poly + 1)
+    poly_of_seg = np.repeat(np.arange(n_poly), m_v - 1)
+    start_v = np.arange(len(p) - n_poly) + poly_of_seg
+    e = p[start_v + 1] - p[start_v]
     seg = np.hypot(e[:, 0], e[:, 1])
     phi = np.arctan2(e[:, 1], e[:, 0])
-    m = len(p)
-    delta = np.zeros(m)
-    delta[1:-1] = (phi[1:] - phi[:-1] + np.pi) % (2 * np.pi) - np.pi
+    # interior vertices (the corners): vertex g + c + 1 joins segments g and g + 1
+    inner_seg = np.flatnonzero(np.diff(poly_of_seg) == 0)
+    corner_v = start_v[inner_seg] + 1
+    delta = np.zeros(len(p))
+    delta[corner_v] = (phi[inner_seg + 1] - phi[inner_seg] + np.pi) % (2 * np.pi) - np.pi
     turning = np.abs(delta) > 1e-9
-    share = np.where(turning[:-1] & turning[1:], 0.5 * frac, frac)  # per segment
-    tan_len = np.zeros(m)
+    share = np.where(turning[start_v] & turning[start_v + 1], 0.5 * frac, frac)  # per segment
+    tan_len = np.zeros(len(p))
     tau = _transition_tangent(delta)
     mean_shape = TRANSITION_SHAPE.sum() / len(TRANSITION_SHAPE)
-    if m > 2:
-        cap = np.minimum(share[:-1] * seg[:-1], share[1:] * seg[1:])
-        r_cap = radius_max_m * np.abs(delta[1:-1]) * tau[1:-1] / mean_shape
-        tan_len[1:-1] = np.where(turning[1:-1], np.minimum(cap, r_cap), 0.0)
+    if len(corner_v):
+        cap = np.minimum(share[inner_seg] * seg[inner_seg], share[inner_seg + 1] * seg[inner_seg + 1])
+        r_cap = radius_max_m * np.abs(delta[corner_v]) * tau[corner_v] / mean_shape
+        tan_len[corner_v] = np.where(turning[corner_v], np.minimum(cap, r_cap), 0.0)
     if tangent_cap_m is not None:
         tan_len = np.minimum(tan_len, tangent_cap_m)
     trans_len = np.where(turning, tan_len / tau, 0.0)
     kk = len(TRANSITION_SHAPE)
-    n_seg = m - 1
+    n_seg = len(seg)
     # per segment: its straight part, then the transition at its end vertex
     k_tab = np.zeros((n_seg, 1 + kk))
     l_tab = np.zeros((n_seg, 1 + kk))
     f_tab = np.zeros((n_seg, 1 + kk), np.int8)
-    l_tab[:, 0] = seg - tan_len[:-1] - tan_len[1:]
+    l_tab[:, 0] = seg - tan_len[start_v] - tan_len[start_v + 1]
     if segment_flags is not None:
         f_tab[:, 0] = segment_flags
-    end_v = np.arange(1, m)
+    end_v = start_v + 1
     tl = trans_len[end_v]
     with np.errstate(divide="ignore", invalid="ignore"):
         k_peak = np.where(tl > 0, delta[end_v] / (tl * mean_shape), 0.0)
     k_tab[:, 1:] = k_peak[:, None] * TRANSITION_SHAPE[None, :]
     l_tab[:, 1:] = (tl / kk)[:, None]
     k_flat, l_flat, f_flat = k_tab.ravel(), l_tab.ravel(), f_tab.ravel()
-    ends = np.cumsum(l_flat)
-    vertex_s = np.concatenate([[0.0], ends.reshape(n_seg, 1 + kk)[:, -1]])
+    ends = _segment_cumsum(l_flat, seg_off * (1 + kk), False)
+    vertex_s = np.zeros(len(p))
+    vertex_s[end_v] = ends.reshape(n_seg, 1 + kk)[:, -1]
     keep = l_flat > 1e-9
-    curve = Curve.from_pieces(p[0, 0], p[0, 1], phi[0], k_flat[keep], l_flat[keep], f_flat[keep])
-    return curve, vertex_s
+    kept_off = np.concatenate([[0], np.cumsum(keep)[seg_off[1:] * (1 + kk) - 1]]) if n_seg else \
+        np.zeros(n_poly + 1, np.int64)
+    first_seg = seg_off[:-1]
+    curves = chain_pieces(p[v_off[:-1], 0], p[v_off[:-1], 1], phi[first_seg], k_flat[keep],
+                          l_flat[keep], f_flat[keep], kept_off)
+    return curves, vertex_s
 
 
 # --- the road map ------------------------------------------------------------------------------
@@ -1213,33 +1293,47 @@ def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap, steps: 
     signal), jaywalking; some in groups. ``steps`` is the number of simulated steps (the speed
     schedule). Pedestrians whose start lies farther than ``near_m`` from every point of
     ``near_xy`` (M, 2) are drawn but not built (they can never come into view).
+
+    Each pedestrian draws from its own stream, and none of its draws depends on its geometry, so
+    the draws come first (per pedestrian) and the geometry of all of them after, in a few array
+    operations (the same arithmetic, element for element, as building them one by one).
     """
     density = rng.uniform(*config.pedestrians_per_100m) / 100.0
-    curves: list[Curve] = []
-    rows: list[_WalkerRow] = []
     walk_len_s = config.frames * config.dt_s + 20.0
+    subs: list[np.random.Generator] = []
+    leg_side: list[tuple[int, float]] = []
     for a in range(roads.legs):
         hi = min(roads.direction(a, False).total, PED_REACH_M)
         for side in (-1.0, 1.0):
             n = int(rng.poisson(density * hi))
             for _ in range(n):
                 # each pedestrian from its own stream: skipping one far away changes no other
-                sub = np.random.default_rng(int(rng.integers(2**62)))
-                built = _one_walker(sub, config, roads, a, side, walk_len_s, near_xy, near_m)
-                if built is not None:
-                    curves.append(built[0])
-                    rows.append((len(curves) - 1, *built[1:]))
-    return _finish_walkers(rng, config, curves, rows, steps)
+                subs.append(np.random.default_rng(int(rng.integers(2**62))))
+                leg_side.append((a, side))
+    starts = [_walk_start(sub, config, roads, a) for sub, (a, _) in zip(subs, leg_side, strict=True)]
+    near = np.ones(len(subs), bool)
+    if near_xy is not None and subs:
+        legs = np.array([a for a, _ in leg_side])
+        sides = np.array([side for _, side in leg_side])
+        sta = np.array([st[-1] for st in starts])
+        for a in range(roads.legs):
+            rows = np.flatnonzero(legs == a)
+            x, y, h = roads.direction(a, False).pose_at(sta[rows])
+            curb = float(roads.curb_m[a])
+            px, py = x - sides[rows] * curb * np.sin(h), y + sides[rows] * curb * np.cos(h)
+            d2 = ((near_xy[None, :, 0] - px[:, None]) ** 2
+                  + (near_xy[None, :, 1] - py[:, None]) ** 2).min(axis=1)
+            near[rows] = ~(d2 > near_m ** 2)
+    plans = [_walk_plan(subs[q], config, roads, *leg_side[q], walk_len_s, starts[q])
+             for q in np.flatnonzero(near)]
+    curves, rows_ = _build_walks(roads, [pl for pl in plans if pl is not None])
+    return _finish_walkers(rng, config, curves, rows_, steps)
 
 
-def _one_walker(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: int, side: float,
-                walk_len_s: float, near_xy: np.ndarray | None, near_m: float
-                ) -> tuple[Curve, list[float], list[float], list[int], list[float], float] | None:
-    """One pedestrian of leg ``a``'s sidewalk on ``side`` (None: not built, or too far away)."""
-    sw = roads.sidewalk_m
-    centre = roads.direction(a, False)
-    curb = float(roads.curb_m[a])
-    hi = min(centre.total, PED_REACH_M)
+def _walk_start(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: int
+                ) -> tuple[float, bool, bool, bool, bool, float]:
+    """A pedestrian's first draws: speed, what it does, its direction and start station."""
+    hi = min(roads.direction(a, False).total, PED_REACH_M)
     v = rng.uniform(0.9, 1.7)
     r = rng.uniform()
     toward = rng.uniform() < 0.5
@@ -1251,36 +1345,185 @@ def _one_walker(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: 
                                                       + config.jaywalk_frac) * rest
     sta = rng.uniform(CROSSWALK_M + 6.0, 60.0) if crossing else rng.uniform(
         20.0 if jaywalk else 0.0, hi)
-    if near_xy is not None:
-        x, y, h = centre.pose_at(np.array([sta]))
-        px, py = x[0] - side * curb * np.sin(h[0]), y[0] + side * curb * np.cos(h[0])
-        if ((near_xy[:, 0] - px) ** 2 + (near_xy[:, 1] - py) ** 2).min() > near_m ** 2:
-            return None
+    return v, toward, standing, crossing, jaywalk, sta
+
+
+@dataclasses.dataclass
+class _WalkPlan:
+    """The draws of one pedestrian's walk, before its geometry.
+
+    Attributes:
+        kind: 0 standing, 1 along the sidewalk, 2 crossing (at the crosswalk or jaywalking).
+        a, side, v: leg, sidewalk side, preferred speed.
+        stations: station arrays along the leg's centre line whose poses the walk needs.
+        lateral: per station array, the signed lateral offsets of its points (None: none).
+        off, head: standing: lateral offset and heading.
+        mid: sidewalk: the vertex of the intermediate stop (-1: none).
+        dwell: dwell times of the stops but the last.
+        group, jay, curb_in, land: crossing: signal group, jaywalking, curb line, landing offset.
+    """
+
+    kind: int
+    a: int
+    side: float
+    v: float
+    stations: list[np.ndarray]
+    lateral: list[np.ndarray | None]
+    off: float = 0.0
+    head: float = 0.0
+    mid: int = -1
+    dwell: tuple[float, ...] = ()
+    group: int = -1
+    jay: bool = False
+    curb_in: float = 0.0
+    land: float = 0.0
+
+
+def _walk_plan(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: int, side: float,
+               walk_len_s: float, start: tuple[float, bool, bool, bool, bool, float]
+               ) -> _WalkPlan | None:
+    """The remaining draws of one pedestrian of leg ``a``'s sidewalk on ``side`` (None: not built)."""
+    v, toward, standing, crossing, jaywalk, sta = start
+    sw = roads.sidewalk_m
+    centre = roads.direction(a, False)
+    curb = float(roads.curb_m[a])
     if standing:
         off = curb + sw * (rng.uniform(0.05, 0.15) if rng.uniform() < 0.5
                            else rng.uniform(0.85, 0.95))
-        x, y, h = centre.pose_at(np.array([sta]))
-        px = float(x[0] - side * off * np.sin(h[0]))
-        py = float(y[0] + side * off * np.cos(h[0]))
         head = rng.uniform(-np.pi, np.pi)
-        return Curve.from_pieces(px, py, head, np.zeros(1), np.array([0.5])), [0.0], [FAR], [-1], \
-            [0.0], v
+        return _WalkPlan(0, a, side, v, [np.array([sta])], [None], off=off, head=head)
     # sidewalk "lanes" by direction (so that walkers rarely walk through each other)
     dir_sign = -1.0 if toward else 1.0
     lane_frac = (0.3 + 0.2 * rng.uniform()) if dir_sign * side > 0 else (0.5 + 0.2 * rng.uniform())
     off = curb + sw * lane_frac
-    if crossing:
-        built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s,
-                               int(roads.group[a]), jay=False)
-    elif jaywalk:
-        cross_at = sta + dir_sign * rng.uniform(5.0, 20.0)
-        built = _crossing_walk(rng, centre, side, sta, off, curb, sw, v * walk_len_s, -1,
-                               jay=True, cross_at=cross_at)
-    else:
-        built = _sidewalk_walk(rng, centre, side, sta, dir_sign, off, v * walk_len_s)
-    if built is None:
+    walk_m = v * walk_len_s
+    end_max = min(centre.total, LEG_LENGTH_M)
+    if not crossing and not jaywalk:
+        end = float(np.clip(sta + dir_sign * walk_m, 0.0, end_max))
+        if abs(end - sta) < 4.0:
+            return None
+        n = max(2, int(abs(end - sta) / rng.uniform(5.0, 9.0)) + 1)
+        stations = np.linspace(sta, end, n)
+        lat = side * (off + rng.normal(0.0, 0.2, n))
+        dwell_first = float(rng.exponential(2.0))
+        mid = -1
+        dwell_mid: tuple[float, ...] = ()
+        if rng.uniform() < 0.35 and n > 2:
+            mid = int(rng.integers(1, n - 1))
+            dwell_mid = (float(rng.uniform(1.0, 8.0)),)
+        return _WalkPlan(1, a, side, v, [stations], [lat], mid=mid,
+                         dwell=(dwell_first, *dwell_mid))
+    # along the sidewalk to a crossing point, across the road (waiting at the curb), then on
+    jay = jaywalk
+    c_sta = sta + dir_sign * rng.uniform(5.0, 20.0) if jay else CROSSWALK_M
+    if not 8.0 < c_sta < end_max - 30.0 and jay:
         return None
-    return (*built, v)
+    toward_c = 1.0 if sta > c_sta else -1.0  # station decreases toward the crossing
+    n = max(2, int(abs(sta - (c_sta + toward_c * 3.0)) / 7.0) + 1)
+    app = np.linspace(sta, c_sta + toward_c * 3.0, n)
+    lat_app = side * (off + rng.normal(0.0, 0.2, n))
+    curb_in = curb - (0.3 if jay else -0.3)
+    land = -side * (curb + sw * rng.uniform(0.3, 0.7))
+    away = 1.0 if rng.uniform() < 0.7 else -1.0
+    if not jay:
+        away = 1.0  # from the crosswalk at the junction edge, walk away from the junction
+    far_sta = float(np.clip(c_sta + away * walk_m, 0.0, end_max))
+    m = max(2, int(abs(far_sta - c_sta) / 7.0) + 1)
+    dep = np.linspace(c_sta + away * 3.0, far_sta, m)
+    lat_dep = -side * (abs(land) + rng.normal(0.0, 0.2, m))
+    dwell = (float(rng.exponential(2.0)), 0.5 if not jay else float(rng.uniform(0.5, 4.0)))
+    return _WalkPlan(2, a, side, v, [app, np.array([c_sta]), dep], [lat_app, None, lat_dep],
+                     dwell=dwell, group=-1 if jay else int(roads.group[a]), jay=jay,
+                     curb_in=curb_in, land=land)
+
+
+def _build_walks(roads: RoadMap, plans: list[_WalkPlan]) -> tuple[list[Curve], list[_WalkerRow]]:
+    """The curves and stop tables of the planned walks (every pose of a leg in one call)."""
+    # the poses of every station, leg by leg
+    poses: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in plans]
+    for a in range(roads.legs):
+        mine = [q for q, pl in enumerate(plans) if pl.a == a]
+        if not mine:
+            continue
+        parts = [st for q in mine for st in plans[q].stations]
+        x, y, h = roads.direction(a, False).pose_at(np.concatenate(parts))
+        at = 0
+        for q in mine:
+            for st in plans[q].stations:
+                poses[q].append((x[at:at + len(st)], y[at:at + len(st)], h[at:at + len(st)]))
+                at += len(st)
+    # polylines of the walking pedestrians, in order
+    pts_all: list[np.ndarray] = []
+    flags_all: list[np.ndarray] = []
+    extra: dict[int, tuple[int, float]] = {}  # plan -> (vertex of the crossing's stop, its length)
+    for q, pl in enumerate(plans):
+        if pl.kind == 0:
+            continue
+        pts = []
+        for (x, y, h), lat in zip(poses[q], pl.lateral, strict=True):
+            if lat is not None:
+                pts.append(np.stack([x - lat * np.sin(h), y + lat * np.cos(h)], 1))
+        if pl.kind == 1:
+            pts_all.append(pts[0])
+            flags_all.append(np.zeros(len(pts[0]) - 1, np.int8))
+            continue
+        app, dep = pts
+        cx, cy, ch = (float(v[0]) for v in poses[q][1])
+        nrm = np.array([-np.sin(ch), np.cos(ch)])
+        c = np.array([cx, cy])
+        side = pl.side
+        a_pt = c + side * (float(roads.curb_m[pl.a]) + 2.0) * nrm
+        c1 = c + side * pl.curb_in * nrm
+        c2 = c - side * pl.curb_in * nrm
+        b_pt = c + pl.land * nrm
+        walk = np.concatenate([app, a_pt[None], c1[None], c2[None], b_pt[None], dep])
+        flags = np.zeros(len(walk) - 1, np.int8)
+        i_c1 = len(app) + 1
+        flags[i_c1] = 1  # c1 -> c2 is on the roadway
+        flags[i_c1 - 1] = 1 if pl.jay else 0
+        flags[i_c1 + 1] = 1 if pl.jay else 0
+        pts_all.append(walk)
+        flags_all.append(flags)
+        extra[q] = (i_c1, float(np.linalg.norm(c2 - c1)))
+    v_off = np.concatenate([[0], np.cumsum([len(p) for p in pts_all])]).astype(np.int64)
+    walks, vertex_s = (rounded_polylines(np.concatenate(pts_all), v_off, 0.9,
+                                         segment_flags=np.concatenate(flags_all))
+                       if pts_all else ([], np.zeros(0)))
+    # standing pedestrians: a half-metre piece at their spot
+    stand = [q for q, pl in enumerate(plans) if pl.kind == 0]
+    spots = []
+    for q in stand:
+        (x, y, h), = poses[q]
+        off, side = plans[q].off, plans[q].side
+        spots.append((float(x[0] - side * off * np.sin(h[0])),
+                      float(y[0] + side * off * np.cos(h[0])), plans[q].head))
+    spot_curves = chain_pieces(np.array([s[0] for s in spots]), np.array([s[1] for s in spots]),
+                               np.array([s[2] for s in spots]), np.zeros(len(stand)),
+                               np.full(len(stand), 0.5), np.zeros(len(stand), np.int8),
+                               np.arange(len(stand) + 1)) if stand else []
+    curves: list[Curve] = []
+    rows: list[_WalkerRow] = []
+    i_walk = i_stand = 0
+    for q, pl in enumerate(plans):
+        if pl.kind == 0:
+            curves.append(spot_curves[i_stand])
+            i_stand += 1
+            rows.append((len(curves) - 1, [0.0], [FAR], [-1], [0.0], pl.v))
+            continue
+        curve = walks[i_walk]
+        vs = vertex_s[v_off[i_walk]:v_off[i_walk + 1]]
+        i_walk += 1
+        curves.append(curve)
+        if pl.kind == 1:
+            stops = [0.0] + ([float(vs[pl.mid])] if pl.mid >= 0 else []) + [curve.total]
+            dwell = [*pl.dwell, FAR]
+            rows.append((len(curves) - 1, stops, dwell, [-1] * len(stops), [0.0] * len(stops),
+                         pl.v))
+        else:
+            i_c1, v_cross = extra[q]
+            rows.append((len(curves) - 1, [0.0, float(vs[i_c1]), curve.total], [*pl.dwell, FAR],
+                         [-1, pl.group, -1], [0.0, v_cross, 0.0], pl.v))
+    return curves, rows
 
 
 def _finish_walkers(rng: np.random.Generator, config: SimConfig, curves: list[Curve],
@@ -1329,71 +1572,3 @@ def _finish_walkers(rng: np.random.Generator, config: SimConfig, curves: list[Cu
                    height=rng.uniform(1.5, 1.92, m))
 
 
-def _sidewalk_points(rng: np.random.Generator, centre: Curve, side: float, sta: np.ndarray,
-                     off: float) -> np.ndarray:
-    """Points beside the centre line at stations ``sta``, ``off`` to ``side``, slightly jittered."""
-    x, y, h = centre.pose_at(sta)
-    lat = side * (off + rng.normal(0.0, 0.2, len(sta)))
-    return np.stack([x - lat * np.sin(h), y + lat * np.cos(h)], 1)
-
-
-def _sidewalk_walk(rng: np.random.Generator, centre: Curve, side: float, sta: float,
-                   dir_sign: float, off: float, walk_m: float
-                   ) -> tuple[Curve, list[float], list[float], list[int], list[float]] | None:
-    end = float(np.clip(sta + dir_sign * walk_m, 0.0, min(centre.total, LEG_LENGTH_M)))
-    if abs(end - sta) < 4.0:
-        return None
-    n = max(2, int(abs(end - sta) / rng.uniform(5.0, 9.0)) + 1)
-    pts = _sidewalk_points(rng, centre, side, np.linspace(sta, end, n), off)
-    curve, vs = rounded_polyline(pts, frac=0.9)
-    stops = [0.0]
-    dwell = [float(rng.exponential(2.0))]
-    if rng.uniform() < 0.35 and n > 2:
-        stops.append(float(vs[int(rng.integers(1, n - 1))]))
-        dwell.append(float(rng.uniform(1.0, 8.0)))
-    stops.append(curve.total)
-    dwell.append(FAR)
-    return curve, stops, dwell, [-1] * len(stops), [0.0] * len(stops)
-
-
-def _crossing_walk(rng: np.random.Generator, centre: Curve, side: float, sta: float, off: float,
-                   curb: float, sw: float, walk_m: float, group: int, jay: bool,
-                   cross_at: float | None = None
-                   ) -> tuple[Curve, list[float], list[float], list[int], list[float]] | None:
-    """Along the sidewalk to a crossing point, across the road (waiting at the curb), then on."""
-    c_sta = CROSSWALK_M if cross_at is None else cross_at
-    if not 8.0 < c_sta < min(centre.total, LEG_LENGTH_M) - 30.0 and jay:
-        return None
-    toward = 1.0 if sta > c_sta else -1.0  # station decreases toward the crossing
-    n = max(2, int(abs(sta - (c_sta + toward * 3.0)) / 7.0) + 1)
-    app = _sidewalk_points(rng, centre, side, np.linspace(sta, c_sta + toward * 3.0, n), off)
-    x, y, h = (float(v[0]) for v in centre.pose_at(np.array([c_sta])))
-    nrm = np.array([-np.sin(h), np.cos(h)])
-    c = np.array([x, y])
-    curb_in = curb - (0.3 if jay else -0.3)
-    a_pt = c + side * (curb + 2.0) * nrm
-    c1 = c + side * curb_in * nrm
-    c2 = c - side * curb_in * nrm
-    land = -side * (curb + sw * rng.uniform(0.3, 0.7))
-    b_pt = c + land * nrm
-    away = 1.0 if rng.uniform() < 0.7 else -1.0
-    if cross_at is None:
-        away = 1.0  # from the crosswalk at the junction edge, walk away from the junction
-    far_sta = float(np.clip(c_sta + away * walk_m, 0.0, min(centre.total, LEG_LENGTH_M)))
-    m = max(2, int(abs(far_sta - c_sta) / 7.0) + 1)
-    dep = _sidewalk_points(rng, centre, -side, np.linspace(c_sta + away * 3.0, far_sta, m),
-                           abs(land))
-    pts = np.concatenate([app, a_pt[None], c1[None], c2[None], b_pt[None], dep])
-    nseg = len(pts) - 1
-    flags = np.zeros(nseg, np.int8)
-    i_c1 = len(app) + 1
-    flags[i_c1] = 1  # c1 -> c2 is on the roadway
-    flags[i_c1 - 1] = 1 if jay else 0
-    flags[i_c1 + 1] = 1 if jay else 0
-    curve, vs = rounded_polyline(pts, frac=0.9, segment_flags=flags)
-    v_cross = np.linalg.norm(c2 - c1)
-    stops = [0.0, float(vs[i_c1]), curve.total]
-    dwell = [float(rng.exponential(2.0)), 0.5 if not jay else float(rng.uniform(0.5, 4.0)), FAR]
-    wait = [-1, int(group), -1]
-    cross = [0.0, float(v_cross), 0.0]
-    return curve, stops, dwell, wait, cross

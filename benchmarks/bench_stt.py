@@ -40,11 +40,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # skipped, so that older and newer trees profile alike).
 PHASES: dict[str, tuple[str, ...]] = {
     "features": ("detections_in_world", "world_records", "frame_free_features",
-                 "write_frame_features", "reference_yaw", "history_frame_features",
-                 "pair_frame_features"),
+                 "frame_free_rows", "write_frame_features", "reference_yaw",
+                 "history_frame_features", "pair_frame_features"),
     "context search": ("_context_pairs",),
     "assignment": ("assign_pairs",),
-    "output": ("states_to_world", "tracks_table"),
+    "life cycle": ("_append_detections",),
+    "output": ("states_to_world", "states_to_world_rows", "tracks_table"),
 }
 METHODS: dict[str, tuple[str, ...]] = {
     "assignment": ("_births",),

@@ -1,8 +1,9 @@
 """The compiled feature kernels of the online tracker equal the numpy feature functions (issue 14).
 
-:func:`sttrack.model.features.history_frame_features` and
-:func:`sttrack.model.features.pair_frame_features` restate :func:`reference_yaw` and
-:func:`write_frame_features` (the definitions training uses) as one compiled pass; here both run
+:func:`sttrack.model.features.history_frame_features`, :func:`pair_frame_features`,
+:func:`frame_free_rows` and :func:`states_to_world_rows` restate :func:`reference_yaw`,
+:func:`write_frame_features`, :func:`frame_free_features` and :func:`states_to_world` (the
+definitions training uses) as compiled passes; here both run
 on random histories with the rule's edge cases planted, and must agree to the last float32 bit
 of the features (one unit in the last place allowed, for a libm that rounds sin/cos differently
 from numpy's) and to float64 rounding of the yaws.
@@ -110,3 +111,31 @@ def test_pair_features_equal_the_numpy_functions(dt):
     np.testing.assert_array_max_ulp(got, want, maxulp=1)
     empty = F.pair_frame_features(det_static, det_rec, cols[:0], rows[:0], dt, origin, yaw)
     assert empty.shape == (0, det_static.shape[1])
+
+
+def test_frame_free_rows_equal_the_numpy_function():
+    rec, _, _, _ = _histories(40, 7)
+    rec = rec.reshape(-1, 13).copy()
+    rng = np.random.default_rng(8)
+    app = rng.normal(size=(len(rec), APP)).astype(np.float32)
+    app[::7] = np.nan  # absent embeddings
+    app[3, 1] = np.inf  # one non-finite component is absent too
+    rec[0, 3:6] = [1e-3, 1e-4, 0.0]  # sizes at and below the log floor
+    rec[1, 3] = np.nan
+    rec[2, 11], rec[4, 11], rec[5, 11] = -1.0, 9.0, 4.0  # types outside 0..4 are clipped
+    got = F.frame_free_rows(rec, app)
+    want = F.frame_free_features(rec, app)
+    assert got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_array_max_ulp(got, want, maxulp=1)
+    none = F.frame_free_rows(rec, np.zeros((len(rec), 0), np.float32))
+    np.testing.assert_array_equal(none, F.frame_free_features(rec, np.zeros((len(rec), 0))))
+
+
+def test_states_to_world_rows_equal_the_numpy_function():
+    rng = np.random.default_rng(9)
+    states = rng.normal(scale=5.0, size=(50, 6))
+    origin = rng.uniform(-100, 100, (50, 3))
+    yaw = rng.uniform(-np.pi, np.pi, 50)
+    yaw[:3] = [0.0, -np.pi, np.pi / 2]
+    got = F.states_to_world_rows(states, origin, yaw)
+    np.testing.assert_array_equal(got, F.states_to_world(states, origin, yaw))

@@ -1,9 +1,12 @@
 """The tracker's compiled per-frame helpers give the outputs of the numpy reference (issue 14).
 
 The online tracker builds its features with compiled kernels
-(:func:`sttrack.model.features.history_frame_features`, :func:`pair_frame_features`) instead of
-the numpy functions training uses (:func:`reference_yaw`, :func:`write_frame_features`). Here the
-whole tracker runs a seeded segment twice, once with the numpy functions swapped back in, and its
+(:func:`sttrack.model.features.history_frame_features`, :func:`pair_frame_features`,
+:func:`frame_free_rows`) instead of the numpy functions training uses (:func:`reference_yaw`,
+:func:`write_frame_features`, :func:`frame_free_features`), converts states with
+:func:`states_to_world_rows` and appends matched detections with one compiled pass
+(``stt._append_detections``). Here the whole tracker runs a seeded segment twice, once with the
+numpy versions swapped back in, and its
 written tables must agree row for row (same ids; numbers within float32 rounding of one feature
 bit, which the kernels do not even use on this platform).
 """
@@ -38,6 +41,18 @@ def _pair_reference(static, rec, cols, rows, dt, origin, yaw):
     return feats
 
 
+def _append_reference(hist_rec, hist_static, hist_time, hist_valid, size, ti, di, rec, static,
+                      t_now, alpha, grow):
+    for arr, value in ((hist_rec, rec[di]), (hist_static, static[di]),
+                       (hist_time, np.full(len(di), t_now)), (hist_valid, np.ones(len(di), bool))):
+        arr[ti, 1:] = arr[ti, :-1]
+        arr[ti, 0] = value
+    a = np.full((len(ti), 3), alpha)
+    if grow > 0.0:
+        a[rec[di, 3:6] > size[ti]] = grow
+    size[ti] = a * rec[di, 3:6] + (1.0 - a) * size[ti]
+
+
 def _model() -> STTModel:
     path = stt.packaged_checkpoint_path()
     if path.is_file():
@@ -57,9 +72,16 @@ def test_step_outputs_equal_the_numpy_reference(objects, fp, seed, monkeypatch):
     model = _model()
     seg = labelled_segment(frames=30, objects=objects, seed=seed, fp_per_frame=fp,
                            feature_dim=model.config.appearance_dim, miss_rate=0.15)
+    # Sizes that vary (so the size average takes both weights) and some absent detector motion.
+    rng = np.random.default_rng(seed)
+    seg.detections.boxes[:, 3:6] *= rng.uniform(0.8, 1.15, (len(seg.detections), 3))
+    seg.detections.speed[rng.uniform(size=len(seg.detections)) < 0.1] = np.nan
     got = _run(model, seg)
     monkeypatch.setattr(stt, "history_frame_features", _history_reference)
     monkeypatch.setattr(stt, "pair_frame_features", _pair_reference)
+    monkeypatch.setattr(stt, "frame_free_rows", F.frame_free_features)
+    monkeypatch.setattr(stt, "states_to_world_rows", F.states_to_world)
+    monkeypatch.setattr(stt, "_append_detections", _append_reference)
     want = _run(model, seg)
     rows = 0
     for g, w in zip(got, want, strict=True):

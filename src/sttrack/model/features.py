@@ -444,3 +444,59 @@ def pair_frame_features(static: Float32Array, rec: FloatArray, cols: np.ndarray,
         _write_row(out[p], rec[j], dt, origin[i, 0], origin[i, 1], origin[i, 2], np.cos(y),
                    np.sin(y), y)
     return out
+
+
+@numba.njit(cache=True)
+def frame_free_rows(records: FloatArray, appearance: Float32Array) -> Float32Array:
+    """:func:`frame_free_features` of (N, 13) records, compiled (one pass over the rows).
+
+    Args:
+        records: (N, 13) world-frame detection records.
+        appearance: (N, F) float32 embeddings, NaN rows where absent (F may be 0).
+
+    Returns:
+        (N, BASE_DIM + F) float32 features (the frame columns 0).
+    """
+    n, f = records.shape[0], appearance.shape[1]
+    out = np.zeros((n, BASE_DIM + f), np.float32)
+    for i in range(n):
+        for c in range(3, 6):
+            v = records[i, c]
+            out[i, c] = np.log(v if v >= 1e-3 or np.isnan(v) else 1e-3)
+        out[i, 14] = records[i, 12]
+        t = min(max(int(records[i, 11]), 0), NUM_TYPES - 1)
+        out[i, 15 + t] = 1.0
+        if f:
+            present = True
+            for c in range(f):
+                if not np.isfinite(appearance[i, c]):
+                    present = False
+            if present:
+                out[i, COL_APPEARANCE_FLAG] = 1.0
+                out[i, BASE_DIM:] = appearance[i]
+    return out
+
+
+@numba.njit(cache=True)
+def states_to_world_rows(states_ref: FloatArray, origin_world: FloatArray,
+                         yaw_ref_rad: FloatArray) -> FloatArray:
+    """:func:`states_to_world` of (M, 6) states, compiled.
+
+    Args:
+        states_ref: (M, 6) reference-frame states.
+        origin_world: (M, 2 or 3) reference points.
+        yaw_ref_rad: (M,) world yaw of the reference frames.
+
+    Returns:
+        (M, 6) world-frame states.
+    """
+    out = np.empty((states_ref.shape[0], 6))
+    for i in range(states_ref.shape[0]):
+        c, s = np.cos(yaw_ref_rad[i]), np.sin(yaw_ref_rad[i])
+        for k in range(0, 6, 2):
+            x, y = states_ref[i, k], states_ref[i, k + 1]
+            out[i, k] = c * x - s * y
+            out[i, k + 1] = s * x + c * y
+        out[i, 0] += origin_world[i, 0]
+        out[i, 1] += origin_world[i, 1]
+    return out

@@ -50,10 +50,10 @@ from sttrack.model.checkpoint import load_model
 from sttrack.model.features import (
     WORLD_DIM,
     feature_dim,
-    frame_free_features,
+    frame_free_rows,
     history_frame_features,
     pair_frame_features,
-    states_to_world,
+    states_to_world_rows,
     world_records,
 )
 from sttrack.model.modules import STTModel, inference_module
@@ -182,6 +182,51 @@ def _box_averages(hist_rec: np.ndarray, hist_valid: np.ndarray, index: np.ndarra
             boxes[r, 2 + c] = acc[c] / n
         axis[r] = 0.5 * np.arctan2(s2, c2)
     return axis
+
+
+@numba.njit(cache=True)
+def _append_detections(hist_rec: np.ndarray, hist_static: np.ndarray, hist_time: np.ndarray,
+                       hist_valid: np.ndarray, size: np.ndarray, ti: np.ndarray, di: np.ndarray,
+                       rec: np.ndarray, static: np.ndarray, t_now: float, alpha: float,
+                       grow: float) -> None:
+    """Matched tracks take their detections: history shifted by one slot, size averaged.
+
+    In place, for each pair r: track ``ti[r]``'s history slots move back by one (the oldest drops
+    out) and slot 0 gets detection ``di[r]`` at ``t_now``; its size moves toward the detection's
+    by the weight ``alpha``, or ``grow`` (if > 0) for components where the detection is larger
+    (boxes shrink under occlusion and in partial views: grow faster). The numpy expressions
+    ``arr[ti, 1:] = arr[ti, :-1]; arr[ti, 0] = value`` and ``size[ti] = a * new + (1 - a) *
+    size[ti]``, value for value, in one pass (the tracks of ``ti`` are distinct).
+
+    Args:
+        hist_rec: (M, T, 13) history records, most recent first.
+        hist_static: (M, T, C) their frame-free features.
+        hist_time: (M, T) their times, seconds.
+        hist_valid: (M, T) bool.
+        size: (M, 3) smoothed sizes.
+        ti: (K,) matched tracks.
+        di: (K,) their detections.
+        rec: (N, 13) the frame's detection records.
+        static: (N, C) their frame-free features.
+        t_now: the frame's time, seconds.
+        alpha: size weight of a new detection.
+        grow: weight where the detection is larger (0: ``alpha``).
+    """
+    t = hist_rec.shape[1]
+    for r in range(len(ti)):
+        i, j = ti[r], di[r]
+        for slot in range(t - 1, 0, -1):
+            hist_rec[i, slot] = hist_rec[i, slot - 1]
+            hist_static[i, slot] = hist_static[i, slot - 1]
+            hist_time[i, slot] = hist_time[i, slot - 1]
+            hist_valid[i, slot] = hist_valid[i, slot - 1]
+        hist_rec[i, 0] = rec[j]
+        hist_static[i, 0] = static[j]
+        hist_time[i, 0] = t_now
+        hist_valid[i, 0] = True
+        for c in range(3):
+            a = grow if grow > 0.0 and rec[j, 3 + c] > size[i, c] else alpha
+            size[i, c] = a * rec[j, 3 + c] + (1.0 - a) * size[i, c]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -471,7 +516,7 @@ class STTTracker:
                                       torch.from_numpy(dt))
             state_ref = state.numpy().astype(np.float64)
         self.query = q
-        self.state_w = states_to_world(state_ref, self.origin, self.yaw_ref)
+        self.state_w = states_to_world_rows(state_ref, self.origin, self.yaw_ref)
         if self.config.new_track_zero_motion:
             new = self.life.hits == 1
             self.state_w[new, :2] = self.origin[new, :2]
@@ -536,7 +581,7 @@ class STTTracker:
         det = detections_in_world(frame)
         n = len(det)
         rec = world_records(det.boxes, det.speed, det.accel, det.types, det.scores)
-        static = frame_free_features(rec, self._appearance(det.features, n))
+        static = frame_free_rows(rec, self._appearance(det.features, n))
         usable = det.scores >= np.maximum(self.config.min_score, self._class_floor[det.types])
 
         tdi = self._probabilities(rec, static, det.types, usable, t_now)
@@ -548,17 +593,9 @@ class STTTracker:
             track_scores = track_scores * prob[ti, di]
         self.life.update(ti, track_scores)
         if len(ti):
-            for name, value in (("hist_rec", rec[di]), ("hist_static", static[di]),
-                                ("hist_time", np.full(len(di), t_now)),
-                                ("hist_valid", np.ones(len(di), bool))):
-                arr = getattr(self, name)
-                arr[ti, 1:] = arr[ti, :-1]
-                arr[ti, 0] = value
-            a = np.full((len(ti), 3), self.config.size_smoothing)
-            grow = self.config.size_grow_smoothing
-            if grow > 0.0:  # boxes shrink under occlusion and in partial views: grow faster
-                a[rec[di, 3:6] > self.size[ti]] = grow
-            self.size[ti] = a * rec[di, 3:6] + (1.0 - a) * self.size[ti]
+            _append_detections(self.hist_rec, self.hist_static, self.hist_time, self.hist_valid,
+                               self.size, ti, di, rec, static, t_now, self.config.size_smoothing,
+                               self.config.size_grow_smoothing)
         keep = self.life.compact()
         self._keep(keep)
 

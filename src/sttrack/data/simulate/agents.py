@@ -28,7 +28,14 @@ import math
 import numba
 import numpy as np
 
-from sttrack.data.simulate.world import FAR, KIND_CYCLIST, Curve, VehiclePaths, Walkers
+from sttrack.data.simulate.world import (
+    FAR,
+    KIND_CYCLIST,
+    Curve,
+    VehiclePaths,
+    Walkers,
+    poses_on_curves,
+)
 
 _JERK_UP = 2.5
 _JERK_DOWN = 6.0
@@ -514,18 +521,22 @@ def _tables(curves: list[Curve]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
     The last, unbounded piece is left out: lookups beyond a table extrapolate straight.
     """
-    xs, ys, hs, counts = [], [], [], [0]
+    stations, counts = [], [0]
     for c in curves:
         finite = c.length < 0.5 * FAR
         total = float(c.length[finite].sum()) if finite.any() else 0.0
-        s = np.arange(0.0, total + _TABLE_M, _TABLE_M)
-        x, y, h = c.pose_at(s)
-        xs.append(x)
-        ys.append(y)
-        hs.append(np.unwrap(h))
-        counts.append(len(s))
-    return (np.concatenate(xs), np.concatenate(ys), np.concatenate(hs),
-            np.cumsum(counts).astype(np.int64))
+        stations.append(np.arange(0.0, total + _TABLE_M, _TABLE_M))
+        counts.append(len(stations[-1]))
+    off = np.cumsum(counts).astype(np.int64)
+    # every curve's stations as one row of arc lengths (padded with its first station)
+    width = max(counts)
+    s = np.zeros((len(curves), width))
+    for q, st in enumerate(stations):
+        s[q, :len(st)] = st
+    x, y, h = poses_on_curves(curves, np.arange(len(curves)), s)
+    return (np.concatenate([x[q, :len(st)] for q, st in enumerate(stations)]),
+            np.concatenate([y[q, :len(st)] for q, st in enumerate(stations)]),
+            np.concatenate([np.unwrap(h[q, :len(st)]) for q, st in enumerate(stations)]), off)
 
 
 def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarray, dt_s: float,

@@ -37,7 +37,6 @@ import dataclasses
 
 import numba
 import numpy as np
-from scipy.signal import lfilter
 
 from sttrack.data.simulate.config import CLASS_TYPES, DetectorProfile
 from sttrack.data.simulate.world import vehicle_sizes
@@ -108,7 +107,28 @@ def ar1(rng: np.random.Generator, shape: tuple[int, ...], corr_frames: float) ->
     rho = float(np.exp(-1.0 / corr_frames))
     eps = rng.standard_normal(shape)
     zi = rho * rng.standard_normal((1, *shape[1:]))
-    out, _ = lfilter([np.sqrt(1.0 - rho * rho)], [1.0, -rho], eps, axis=0, zi=zi)
+    flat = eps.reshape(len(eps), -1)
+    return _ar1_filter(flat, zi.reshape(-1), float(np.sqrt(1.0 - rho * rho)), rho).reshape(shape)
+
+
+@numba.njit(cache=True)
+def _ar1_filter(eps: np.ndarray, zi: np.ndarray, b0: float, rho: float) -> np.ndarray:
+    """``scipy.signal.lfilter([b0], [1, -rho], eps, axis=0, zi=zi)``, bit for bit, row by row.
+
+    The transposed direct form II of a first-order filter: ``y_t = z + b0 x_t``, then ``z = x_t
+    b1 - y_t a1`` with ``b1 = 0`` and ``a1 = -rho`` (the same operations in the same order).
+    """
+    frames, n = eps.shape
+    out = np.empty((frames, n))
+    z = zi.copy()
+    b1 = 0.0
+    a1 = -rho
+    for t in range(frames):
+        for i in range(n):
+            x = eps[t, i]
+            y = z[i] + b0 * x
+            out[t, i] = y
+            z[i] = x * b1 - y * a1
     return out
 
 

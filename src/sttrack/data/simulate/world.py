@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import numba
 import numpy as np
@@ -96,6 +97,63 @@ def _segment_cumsum(values: np.ndarray, offsets: np.ndarray, exclusive: bool) ->
                 acc = acc + values[i] if i > offsets[c] else values[i]
                 out[i] = acc
     return out
+
+
+@numba.njit(cache=True)
+def _poses_on_pieces(starts: np.ndarray, x: np.ndarray, y: np.ndarray, h: np.ndarray,
+                     k: np.ndarray, lo: np.ndarray, hi: np.ndarray, s: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`Curve.pose_at` of many curves at once, bit for bit.
+
+    Row ``r`` of ``s`` (R, S) lies on the curve whose pieces are ``lo[r]:hi[r]`` of the flat
+    piece arrays; the piece is found as ``searchsorted(starts, s, "right") - 1`` (clipped) and
+    :func:`advance` is applied with the same operations.
+    """
+    rows, cols = s.shape
+    ox = np.empty((rows, cols))
+    oy = np.empty((rows, cols))
+    oh = np.empty((rows, cols))
+    for r in range(rows):
+        a, b = lo[r], hi[r]
+        for c in range(cols):
+            sv = s[r, c]
+            left, right = a, b
+            while left < right:
+                mid = (left + right) // 2
+                if starts[mid] <= sv:
+                    left = mid + 1
+                else:
+                    right = mid
+            j = min(max(left - 1, a), b - 1)
+            ds = sv - starts[j]
+            u = 0.5 * k[j] * ds
+            sinc = 1.0 - u * u / 6.0 if abs(u) < 1e-6 else math.sin(u) / u
+            chord = ds * sinc
+            hm = h[j] + 0.5 * k[j] * ds
+            ox[r, c] = x[j] + chord * math.cos(hm)
+            oy[r, c] = y[j] + chord * math.sin(hm)
+            oh[r, c] = h[j] + k[j] * ds
+    return ox, oy, oh
+
+
+def poses_on_curves(curves: list[Curve], curve: np.ndarray, s: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions and headings of rows of arc lengths on curves, bit for bit :meth:`Curve.pose_at`.
+
+    Args:
+        curves: the curves.
+        curve: (R,) index into ``curves`` of each row.
+        s: (R, S) arc lengths.
+
+    Returns:
+        (R, S) x, y and heading.
+    """
+    starts = np.concatenate([c.starts for c in curves])
+    cat = Curve.concat(curves)
+    off = np.concatenate([[0], np.cumsum([len(c.k) for c in curves])]).astype(np.int64)
+    curve = np.asarray(curve, np.int64)
+    return _poses_on_pieces(starts, cat.x, cat.y, cat.h, cat.k, off[curve], off[curve + 1],
+                            np.ascontiguousarray(s, np.float64))
 
 
 def chain_pieces(x0: np.ndarray, y0: np.ndarray, h0: np.ndarray, k: np.ndarray,

@@ -133,6 +133,7 @@ def test_frame_edges_hold_every_pair_with_positive_iou():
         np.testing.assert_allclose(got, want, atol=1e-12)
         assert (want > 0).sum() == e_off[f + 1] - e_off[f] > 5
         assert np.all(np.diff(eg[sl]) >= 0)
+        assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)  # then by pred row
 
 
 # GT eviction where the matching is not a lone pair: a gt or a pred of the frame has two

@@ -47,6 +47,11 @@ def frame_edges(gt_off: np.ndarray, gt_boxes: np.ndarray, gt_corners: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """All (gt, pred) pairs of each frame with 3D IoU > 0.
 
+    A pair can overlap only if its BEV centres are within the sum of the boxes' circumscribed
+    radii; the 3D IoU is computed for those pairs only. Per frame the preds are sorted by x, so
+    each gt tests only the preds whose x lies within its radius plus the frame's largest pred
+    radius (a binary search), not all preds of the frame.
+
     Args:
         gt_off: (F + 1,) frame f holds gt rows ``[gt_off[f], gt_off[f + 1])``.
         gt_boxes: (G, 7) boxes.
@@ -62,37 +67,76 @@ def frame_edges(gt_off: np.ndarray, gt_boxes: np.ndarray, gt_corners: np.ndarray
     n_frames = len(gt_off) - 1
     gt_r = 0.5 * np.sqrt(gt_boxes[:, 3] ** 2 + gt_boxes[:, 4] ** 2)
     pr_r = 0.5 * np.sqrt(pr_boxes[:, 3] ** 2 + pr_boxes[:, 4] ** 2)
-    count = 0
+    pr_x = pr_boxes[:, 0].copy()
+    pr_y = pr_boxes[:, 1].copy()
+    max_p = 1
     for f in range(n_frames):
-        for i in range(gt_off[f], gt_off[f + 1]):
-            for j in range(pr_off[f], pr_off[f + 1]):
-                dx = gt_boxes[i, 0] - pr_boxes[j, 0]
-                dy = gt_boxes[i, 1] - pr_boxes[j, 1]
-                rr = gt_r[i] + pr_r[j]
-                if dx * dx + dy * dy <= rr * rr:
-                    count += 1
-    cand_g = np.empty(count, np.int64)
-    cand_p = np.empty(count, np.int64)
-    iou = np.empty(count)
+        max_p = max(max_p, pr_off[f + 1] - pr_off[f])
+    xs = np.empty(max_p)  # the frame's pred x, sorted
+    near = np.empty(max_p, np.int64)  # one gt's candidate pred rows, ascending
+    capacity = max(16, len(gt_r) + len(pr_r))
+    cand_g = np.empty(capacity, np.int64)
+    cand_p = np.empty(capacity, np.int64)
+    iou = np.empty(capacity)
     edge_off = np.zeros(n_frames + 1, np.int64)
     k = 0
     for f in range(n_frames):
+        p0 = pr_off[f]
+        n_p = pr_off[f + 1] - p0
+        if n_p == 0:
+            edge_off[f + 1] = k
+            continue
+        order = np.argsort(pr_x[p0:p0 + n_p]) + p0
+        r_max = 0.0
+        for a in range(n_p):
+            xs[a] = pr_x[order[a]]
+            r_max = max(r_max, pr_r[order[a]])
+        sorted_x = xs[:n_p]
         for i in range(gt_off[f], gt_off[f + 1]):
-            for j in range(pr_off[f], pr_off[f + 1]):
-                dx = gt_boxes[i, 0] - pr_boxes[j, 0]
-                dy = gt_boxes[i, 1] - pr_boxes[j, 1]
+            gx = gt_boxes[i, 0]
+            gy = gt_boxes[i, 1]
+            # |dx| <= r_i + r_j <= reach for every pair passing the test below; the margin
+            # covers rounding, so the window holds every such pred.
+            reach = gt_r[i] + r_max
+            reach += 1e-9 * (abs(gx) + reach) + 1e-9
+            lo = np.searchsorted(sorted_x, gx - reach)
+            hi = np.searchsorted(sorted_x, gx + reach, side="right")
+            m = 0
+            for a in range(lo, hi):
+                j = order[a]
+                dx = gx - pr_x[j]
+                dy = gy - pr_y[j]
                 rr = gt_r[i] + pr_r[j]
-                if dx * dx + dy * dy > rr * rr:
-                    continue
+                if dx * dx + dy * dy <= rr * rr:
+                    b = m  # insertion: candidates in ascending row order
+                    while b > 0 and near[b - 1] > j:
+                        near[b] = near[b - 1]
+                        b -= 1
+                    near[b] = j
+                    m += 1
+            for b in range(m):
+                j = near[b]
                 value = iou_3d_pair(gt_boxes[i], gt_corners[i], pr_boxes[j], pr_corners[j])
                 if value <= 0.0:
                     continue
+                if k == capacity:
+                    capacity *= 2
+                    cand_g = _grown(cand_g, k, capacity)
+                    cand_p = _grown(cand_p, k, capacity)
+                    iou = _grown(iou, k, capacity)
                 cand_g[k] = i
                 cand_p[k] = j
                 iou[k] = value
                 k += 1
         edge_off[f + 1] = k
     return edge_off, cand_g[:k].copy(), cand_p[:k].copy(), iou[:k].copy()
+
+
+@numba.njit(cache=True)
+def _grown(values: np.ndarray, n: int, capacity: int) -> np.ndarray:
+    out = np.empty(capacity, values.dtype)
+    out[:n] = values[:n]
+    return out
 
 
 @numba.njit(cache=True)

@@ -12,6 +12,7 @@ conversion path: null motion values, string and float ``sim_`` columns.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -72,3 +73,32 @@ def test_eval_imports_neither_pandas_nor_torch(folders, tmp_path):
     imported = sorted(m for m in modules if m.split(".")[0] in ("pandas", "torch")
                       or m.split(".")[:2] == ["pyarrow", "compute"])
     assert not imported, f"sttrack eval imported {imported[:5]} (see this module's docstring)"
+
+
+@pytest.mark.parametrize(("user_value", "during"), [(None, "1"), ("3", "3")],
+                         ids=["unset: one BLAS thread", "set by the user: kept"])
+def test_eval_runs_with_one_blas_thread_and_restores_the_environment(
+        folders, monkeypatch, capsys, user_value, during):
+    """OpenBLAS reads the variable when numpy / scipy load it; ``main`` in a caller's process
+    must leave that process's environment as it found it."""
+    import sttrack.metrics
+    from sttrack.cli import main
+    from sttrack.commands.evaluate import BLAS_THREADS_VARIABLE
+
+    if user_value is None:
+        monkeypatch.delenv(BLAS_THREADS_VARIABLE, raising=False)
+    else:
+        monkeypatch.setenv(BLAS_THREADS_VARIABLE, user_value)
+    seen = []
+    real = sttrack.metrics.evaluate_folder
+
+    def spy(*args, **kwargs):
+        seen.append(os.environ.get(BLAS_THREADS_VARIABLE))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sttrack.metrics, "evaluate_folder", spy)
+    data, tracks = folders
+    assert main(["eval", "--data", str(data), "--tracks", str(tracks), "--no-progress"]) is None
+    assert "MOTA" in capsys.readouterr().out
+    assert seen == [during]
+    assert os.environ.get(BLAS_THREADS_VARIABLE) == user_value

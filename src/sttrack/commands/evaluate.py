@@ -2,12 +2,35 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
-from sttrack.commands._common import write_json_atomic
+BLAS_THREADS_VARIABLE = "OPENBLAS_NUM_THREADS"
+
+
+@contextlib.contextmanager
+def _single_threaded_blas() -> Iterator[None]:
+    """Sets ``OPENBLAS_NUM_THREADS=1`` while the command runs, unless the user has set it.
+
+    Evaluation does no BLAS work, but numpy and scipy each load an OpenBLAS whose worker threads
+    burn ~0.05-0.1 CPU s each just after start-up (benchmarks/RESULTS.md, evaluation). The
+    variable counts only when a BLAS library loads: it must be set before numpy is first
+    imported (so this module imports numpy only inside the command) and it is removed again
+    afterwards, so that a caller running ``main`` in its own process keeps its environment.
+    """
+    if BLAS_THREADS_VARIABLE in os.environ:
+        yield
+        return
+    os.environ[BLAS_THREADS_VARIABLE] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop(BLAS_THREADS_VARIABLE, None)
 
 
 @click.command("eval")
@@ -30,6 +53,13 @@ from sttrack.commands._common import write_json_atomic
 def eval_command(data_dir: Path, tracks_dir: Path, level: str, json_path: Path | None,
                  workers: int, config_path: Path | None, ranges: bool, progress: bool) -> None:
     """Evaluate tracks: MOTA/S-MOTA (101-cutoff sweep), MOTP_S, IDF1, HOTA per class."""
+    with _single_threaded_blas():
+        _evaluate(data_dir, tracks_dir, level, json_path, workers, config_path, ranges, progress)
+
+
+def _evaluate(data_dir: Path, tracks_dir: Path, level: str, json_path: Path | None,
+              workers: int, config_path: Path | None, ranges: bool, progress: bool) -> None:
+    from sttrack.commands._common import write_json_atomic
     from sttrack.metrics import EvalConfig, EvalWarning, evaluate_folder, format_tables
 
     config = EvalConfig()

@@ -96,3 +96,15 @@ def test_missing_column_and_unreadable_file(tiny_dataset):
 def test_missing_folder_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="not found"):
         DatasetFolder(tmp_path / "nope").segment_names()
+
+
+def test_take_by_mask_equals_take_by_rows_and_checks_the_mask_length():
+    labels = tiny_segment("seg0", frames=4).labels
+    mask = np.array([True, False, False, True, True, False, False, True])
+    by_mask, by_rows = labels.take(mask), labels.take(np.flatnonzero(mask))
+    for field in ("timestamps_micros", "boxes", "types", "speed", "object_ids",
+                  "num_lidar_points", "difficulty"):
+        np.testing.assert_array_equal(getattr(by_mask, field), getattr(by_rows, field))
+    assert by_mask.object_ids.tolist() == ["car", "ped", "car", "ped"]
+    with pytest.raises(IndexError):
+        labels.take(mask[:-1])

@@ -80,6 +80,10 @@ class BoxTable:
 
     def take(self, index: np.ndarray | slice) -> BoxTable:
         """Returns the rows selected by an index array, boolean mask or slice."""
+        if isinstance(index, np.ndarray) and index.dtype == np.bool_:
+            if index.shape != (len(self),):
+                raise IndexError(f"boolean index of shape {index.shape} for {len(self)} rows")
+            index = np.flatnonzero(index)  # once, not once per column (half the time)
         changes: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)

@@ -22,6 +22,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import numba
 import numpy as np
 from tqdm import tqdm
 
@@ -145,17 +146,47 @@ def _reachable_near(vehicles: world.VehiclePaths, total_s: float, margin_m: floa
     """
     reach = np.maximum(vehicles.v_des, vehicles.v_init) * total_s * 1.1 + 20.0
     samples = np.linspace(0.0, 1.0, 24)
-    xy = np.zeros((len(vehicles), len(samples), 2))
-    for c in np.unique(vehicles.curve):
-        rows = np.flatnonzero(vehicles.curve == c)
-        s = vehicles.s_init[rows, None] + reach[rows, None] * samples[None, :]
-        x, y, _ = vehicles.curves[c].pose_at(s.ravel())
-        xy[rows] = np.stack([x, y], -1).reshape(len(rows), len(samples), 2)
-    ego = xy[0]
-    d2 = ((xy[:, :, None, :] - ego[None, None, :, :]) ** 2).sum(-1).min(axis=(1, 2))
+    s = vehicles.s_init[:, None] + reach[:, None] * samples[None, :]
+    x, y, _ = world.poses_on_curves(vehicles.curves, vehicles.curve, s)
+    d2 = _min_dist2(x, y, x[0].copy(), y[0].copy())
     keep = d2 <= margin_m ** 2
     keep[0] = True
     return keep
+
+
+@numba.njit(cache=True)
+def _comes_near(x: np.ndarray, y: np.ndarray, ego_x: np.ndarray, ego_y: np.ndarray,
+                reach_m: float) -> np.ndarray:
+    """(N,) bool: the (T, N) map positions come within ``reach_m`` of the ego on both axes."""
+    frames, n = x.shape
+    out = np.zeros(n, np.bool_)
+    for i in range(n):
+        for t in range(frames):
+            if abs(x[t, i] - ego_x[t]) <= reach_m and abs(y[t, i] - ego_y[t]) <= reach_m:
+                out[i] = True
+                break
+    return out
+
+
+@numba.njit(cache=True)
+def _min_dist2(x: np.ndarray, y: np.ndarray, x_ref: np.ndarray, y_ref: np.ndarray) -> np.ndarray:
+    """(N,) smallest squared distance from a row's (N, S) points to the (S,) reference points.
+
+    Each distance is ``dx * dx + dy * dy``, as numpy's ``(d ** 2).sum(-1)`` of a pair computes it.
+    """
+    n, m = x.shape
+    out = np.empty(n)
+    for i in range(n):
+        best = np.inf
+        for a in range(m):
+            for b in range(len(x_ref)):
+                dx = x[i, a] - x_ref[b]
+                dy = y[i, a] - y_ref[b]
+                d = dx * dx + dy * dy
+                if d < best:
+                    best = d
+        out[i] = best
+    return out
 
 
 def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
@@ -194,13 +225,22 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     map_from_vehicle[:, 0, 3], map_from_vehicle[:, 1, 3] = ego_xy[:, 0], ego_xy[:, 1]
     poses = world_from_map[None] @ map_from_vehicle
 
-    # every object on one frames x objects grid (map frame): moving, parked, pedestrians
+    # every object on one frames x objects grid (map frame): moving, parked, pedestrians; only
+    # objects that come near the ego matter (they are labelled or occlude)
     n_park = len(parked)
     n_ped = len(peds)
-    static_state = np.zeros((frames, n_park, 7))
-    static_state[:, :, 0:2] = parked.xy[None]
-    static_state[:, :, 2] = parked.heading[None]
-    state = np.concatenate([veh_states[:, 1:], static_state, ped_states], axis=1)
+    reach_m = cfg.range_m + OCCLUDER_MARGIN_M
+    ex, ey = np.ascontiguousarray(ego_xy[:, 0]), np.ascontiguousarray(ego_xy[:, 1])
+    near_veh = _comes_near(veh_states[:, 1:, 0], veh_states[:, 1:, 1], ex, ey, reach_m)
+    near_park = _comes_near(np.broadcast_to(parked.xy[:, 0], (frames, n_park)),
+                            np.broadcast_to(parked.xy[:, 1], (frames, n_park)), ex, ey, reach_m)
+    near_ped = _comes_near(ped_states[..., 0], ped_states[..., 1], ex, ey, reach_m)
+    near = np.concatenate([near_veh, near_park, near_ped])
+    static_state = np.zeros((frames, int(near_park.sum()), 7))
+    static_state[:, :, 0:2] = parked.xy[near_park][None]
+    static_state[:, :, 2] = parked.heading[near_park][None]
+    state = np.concatenate([veh_states[:, 1:][:, near_veh], static_state,
+                            ped_states[:, near_ped]], axis=1)
     sizes = np.concatenate([
         np.stack([vehicles.length[1:], vehicles.width[1:], vehicles.height[1:]], 1),
         np.stack([parked.length, parked.width, parked.height], 1),
@@ -211,10 +251,8 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     prefix = np.array(["V", "P", "C"])[cls]
     ids = np.char.add(prefix, np.char.zfill(np.arange(len(cls)).astype(str), 4)).astype(object)
 
+    sizes, cls, ids = sizes[near], cls[near], ids[near]
     rel = state[..., :2] - ego_xy[:, None, :]
-    # only objects that come near the ego matter (they are labelled or occlude)
-    near = (np.abs(rel) <= cfg.range_m + OCCLUDER_MARGIN_M).all(axis=2).any(axis=0)
-    state, rel, sizes, cls, ids = state[:, near], rel[:, near], sizes[near], cls[near], ids[near]
     xy_v = _rotate(ego_yaw, rel)
     boxes = np.empty((frames, len(cls), 7))
     boxes[..., 0:2] = xy_v

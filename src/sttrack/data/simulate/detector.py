@@ -152,6 +152,19 @@ def episodes(rng: np.random.Generator, start_prob: np.ndarray, mean_frames: floa
                      rng.uniform(size=start_prob.shape))
 
 
+@numba.njit(cache=True)
+def _observe(latent: np.ndarray, obj: np.ndarray, sigma: np.ndarray, z: np.ndarray,
+             scale: float) -> np.ndarray:
+    """(R, F) ``latent[obj] + sigma[:, None] * z / scale`` in one pass (numpy's operation order)."""
+    rows, dim = z.shape
+    out = np.empty((rows, dim))
+    for r in range(rows):
+        o = obj[r]
+        for d in range(dim):
+            out[r, d] = latent[o, d] + sigma[r] * z[r, d] / scale
+    return out
+
+
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
@@ -242,30 +255,35 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     partial_dense, partial_frac, gait_lon, gait_lat = _partial_and_gait(rng, grid, p, dt_s)
 
     t_idx, a_idx, cls, n = t_idx[hit], a_idx[hit], cls[hit], n[hit]
+    flat = t_idx * n_obj + a_idx  # rows of the dense grid, gathered flat (the same values)
+
+    def at(dense: np.ndarray) -> np.ndarray:
+        return dense.reshape(frames * n_obj, *dense.shape[2:])[flat]
+
     m = len(t_idx)
-    box = grid.boxes[t_idx, a_idx]
+    box = at(grid.boxes)
     x, y = box[:, 0], box[:, 1]
     length, width, height, heading = box[:, 3], box[:, 4], box[:, 5], box[:, 6]
     r = np.hypot(x, y)
-    vis = grid.visibility[t_idx, a_idx]
+    vis = at(grid.visibility)
     occ = 1.0 - vis
 
     # --- box errors
     g = (1.0 + r / p.error_range_scale_m) * (1.0 + np.sqrt(p.error_points_ref / (n + 1.0)))
     sb, sw = per_class(p.center_bias_sigma_m), per_class(p.center_white_sigma_m)
     white = rng.standard_normal((m, 8))
-    e_lon = g * per_class(p.longitudinal_factor) * (sb * bias_lon[t_idx, a_idx] + sw * white[:, 0])
-    e_lat = g * (sb * bias_lat[t_idx, a_idx] + sw * white[:, 1])
+    e_lon = g * per_class(p.longitudinal_factor) * (sb * at(bias_lon) + sw * white[:, 0])
+    e_lat = g * (sb * at(bias_lat) + sw * white[:, 1])
     ex, ey = _rotate(heading, e_lon, e_lat)
     theta = np.arctan2(y, x)
     ct, st = np.cos(theta), np.sin(theta)
     extent = 0.5 * (np.abs(length * np.cos(heading - theta)) + np.abs(width * np.sin(heading - theta)))
     toward = p.occlusion_bias_frac * occ * extent
-    side = p.occlusion_lateral_gain * r * grid.dtheta[t_idx, a_idx]
+    side = p.occlusion_lateral_gain * r * at(grid.dtheta)
     # partial view: the box covers the seen part (length shrunk by |f|), centred toward its end
-    cut = np.where(partial_dense[t_idx, a_idx], partial_frac[t_idx, a_idx], 0.0)
-    shift = 0.5 * cut * length + gait_lon[t_idx, a_idx]
-    gx, gy = _rotate(heading, shift, gait_lat[t_idx, a_idx])
+    cut = np.where(at(partial_dense), at(partial_frac), 0.0)
+    shift = 0.5 * cut * length + at(gait_lon)
+    gx, gy = _rotate(heading, shift, at(gait_lat))
     cx = x + ex + gx - toward * ct - side * st
     cy = y + ey + gy - toward * st + side * ct
 
@@ -276,9 +294,9 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     det_h = np.maximum(height * factor[:, 2] * (1.0 - 0.3 * shrink), 0.1 * height)
     det_z = 0.5 * det_h + 0.03 * g * white[:, 5]
 
-    h_err = g * (per_class(p.heading_bias_sigma_rad) * bias_head[t_idx, a_idx]
+    h_err = g * (per_class(p.heading_bias_sigma_rad) * at(bias_head)
                  + per_class(p.heading_white_sigma_rad) * white[:, 6])
-    det_heading = wrap_angle(heading + h_err + np.pi * flipped_dense[t_idx, a_idx])
+    det_heading = wrap_angle(heading + h_err + np.pi * at(flipped_dense))
 
     # --- score from box quality (IoU against the ground truth, axis-aligned in its frame)
     dx, dy = cx - x, cy - y
@@ -296,11 +314,11 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     iou = inter / np.maximum(length * width * height + det_l * det_w * det_h - inter, 1e-9)
     score_logit = (per_class(p.score_bias) + p.score_iou_gain * (iou - 0.7)
                    + p.score_points_gain * np.log1p(n) / np.log(1000.0)
-                   + p.score_sigma * (0.6 * score_latent[t_idx, a_idx] + 0.8 * white[:, 7]))
+                   + p.score_sigma * (0.6 * at(score_latent) + 0.8 * white[:, 7]))
 
     # --- motion estimates
-    gt_speed = grid.speed[t_idx, a_idx]
-    gt_accel = grid.accel[t_idx, a_idx]
+    gt_speed = at(grid.speed)
+    gt_accel = at(grid.accel)
     speed = np.linalg.norm(gt_speed, axis=1)
     static = speed < p.static_speed_mps
     range_factor = 1.0 + r / 100.0
@@ -308,7 +326,7 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
                      p.velocity_sigma_moving_mps + p.velocity_sigma_per_speed * speed) * range_factor
     sig_a = np.where(static, p.accel_sigma_static_mps2,
                      p.accel_sigma_moving_mps2 * (1.0 + 0.03 * speed)) * range_factor
-    mo = [mm[t_idx, a_idx] for mm in motion]
+    mo = [at(mm) for mm in motion]
     vx_e, vy_e = _rotate(heading, sig_v * mo[0], 0.7 * sig_v * mo[1])
     ax_e, ay_e = _rotate(heading, sig_a * mo[2], 0.7 * sig_a * mo[3])
     det_speed = gt_speed + np.stack([vx_e, vy_e], axis=1)
@@ -320,10 +338,11 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
 
     # --- appearance
     sig_f = p.feature_sigma + p.feature_occlusion_sigma * occ + p.feature_range_sigma * r / 75.0
-    feats = latent_app[a_idx] + sig_f[:, None] * rng.standard_normal((m, dim)) / np.sqrt(max(dim, 1))
+    feats = _observe(latent_app, a_idx, sig_f, rng.standard_normal((m, dim)),
+                     float(np.sqrt(max(dim, 1))))
 
     boxes = np.stack([cx, cy, det_z, det_l, det_w, det_h, det_heading], axis=1)
-    split = split_dense[t_idx, a_idx]
+    split = at(split_dense)
     keep = ~split
     out_boxes = [boxes[keep]]
     out_frame = [t_idx[keep]]

@@ -331,8 +331,9 @@ def _load_sequences(name: str, data_dir: str, tracks_dir: str, level: int, confi
         _check_track_frames(tracks, frames, tracks_path)
     else:
         tracks = BoxTable.empty(TableKind.TRACKS)
-    return build_sequences(labels, tracks, frames, level=level, config=config), duplicate_count(
-        tracks)
+    codes = id_codes(tracks.object_ids) if tracks.object_ids is not None else None
+    seqs = build_sequences(labels, tracks, frames, level=level, config=config, track_codes=codes)
+    return seqs, duplicate_count(tracks, codes)
 
 
 def _phase1(name: str, *, data_dir: str, tracks_dir: str, level: int, config: EvalConfig

@@ -235,12 +235,17 @@ def used_at_cutoff(pr_off: np.ndarray, pr_code: np.ndarray, pr_score: np.ndarray
     return used
 
 
-def duplicate_count(table: BoxTable) -> int:
-    """Rows of a tracks table that repeat an earlier row's id within one class and frame."""
+def duplicate_count(table: BoxTable, codes: np.ndarray | None = None) -> int:
+    """Rows of a tracks table that repeat an earlier row's id within one class and frame.
+
+    Args:
+        table: the tracks.
+        codes: (R,) :func:`id_codes` of its ids, if the caller has them already.
+    """
     if table.object_ids is None or len(table) == 0:
         return 0
-    return int((~first_per_frame(table.timestamps_micros, id_codes(table.object_ids),
-                                 table.types)).sum())
+    codes = id_codes(table.object_ids) if codes is None else codes
+    return int((~first_per_frame(table.timestamps_micros, codes, table.types)).sum())
 
 
 def _compact(codes: np.ndarray) -> tuple[np.ndarray, int]:
@@ -259,7 +264,8 @@ def _bins(values: np.ndarray, lower_edges: Sequence[float]) -> np.ndarray:
 
 
 def build_sequences(labels: BoxTable, tracks: BoxTable, frames_micros: np.ndarray, *, level: int,
-                    config: EvalConfig) -> dict[ObjectType, ClassSequence]:
+                    config: EvalConfig, track_codes: np.ndarray | None = None
+                    ) -> dict[ObjectType, ClassSequence]:
     """Prepares one segment for every evaluated class.
 
     Args:
@@ -268,6 +274,7 @@ def build_sequences(labels: BoxTable, tracks: BoxTable, frames_micros: np.ndarra
         frames_micros: (F,) sorted frame timestamps.
         level: evaluated difficulty level (1 or 2).
         config: thresholds.
+        track_codes: (P,) :func:`id_codes` of the tracks' ids, if the caller has them already.
 
     Returns:
         A :class:`ClassSequence` per class of :data:`~sttrack.types.TRACKED_TYPES`.
@@ -276,7 +283,7 @@ def build_sequences(labels: BoxTable, tracks: BoxTable, frames_micros: np.ndarra
     assert tracks.object_ids is not None and tracks.scores is not None
     gt_keep = labels.num_lidar_points > 0
     gt_codes = id_codes(labels.object_ids)
-    pr_codes = id_codes(tracks.object_ids)
+    pr_codes = id_codes(tracks.object_ids) if track_codes is None else track_codes
     out = {}
     for object_type in TRACKED_TYPES:
         # Every row of the class: duplicate pred ids are resolved per cutoff by the kernels.

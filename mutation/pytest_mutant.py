@@ -5,7 +5,12 @@ against an unmutated callee in another module keeps the old callee inlined. So e
 a fresh cache directory: a copy of the warm cache of the unmutated tree with every entry of the
 mutated module and of the modules that import it (transitively) removed; the rest stays valid.
 
-Usage: python mutation/pytest_mutant.py --warm DIR --stale geometry/iou [...] -- PYTEST_ARGS
+The tests run in stages (``+`` between them): pytest starts once per stage and the next stage
+runs only when this one passed, so a mutant killed by the first (fast) stage never pays for
+importing and collecting the slow ones (torch, the pinned-accuracy runs). The stages share the
+mutant's numba cache, so what the first stage compiled is not compiled again.
+
+Usage: python mutation/pytest_mutant.py --warm DIR --stale geometry/iou [...] -- STAGE [+ STAGE ...]
 """
 
 from __future__ import annotations
@@ -46,7 +51,12 @@ def main() -> int:
     parser.add_argument("--stale", nargs="*", default=[])
     parser.add_argument("pytest_args", nargs=argparse.REMAINDER)
     args = parser.parse_args()
-    pytest_args = [a for a in args.pytest_args if a != "--"]
+    stages: list[list[str]] = [[]]
+    for arg in args.pytest_args:
+        if arg == "+":
+            stages.append([])
+        elif arg != "--":
+            stages[-1].append(arg)
     tree = Path.cwd()
     with tempfile.TemporaryDirectory(prefix="numba-mutant-") as tmp:
         cache = Path(tmp) / "cache"
@@ -56,9 +66,13 @@ def main() -> int:
             fresh_cache(args.warm, args.stale, cache)
         env = {**os.environ, "NUMBA_CACHE_DIR": str(cache),
                "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
-        cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
-               "-p", "no:randomly", *pytest_args]
-        return subprocess.run(cmd, env=env, check=False).returncode
+        for stage in filter(None, stages):
+            cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+                   "-p", "no:randomly", *stage]
+            status = subprocess.run(cmd, env=env, check=False).returncode
+            if status != 0:
+                return status
+        return 0
 
 
 if __name__ == "__main__":

@@ -6,10 +6,12 @@ For every module of ``mutation/modules.toml`` (or those named with ``--modules``
    ``--worktree``); the checkout itself is never mutated, so others can keep working in it;
 2. the module's tests run once unmutated (they must pass), which warms a numba cache and gives
    the time a mutant's run may take (``timeout-factor`` times that);
-3. ``cosmic-ray init`` lists the mutants; excluded operators are skipped, and ``--sample N``
-   keeps N of them, drawn with ``--seed`` (the rest are marked skipped);
-4. ``cosmic-ray exec`` applies each mutant in the copy and runs the tests through
-   ``mutation/pytest_mutant.py`` (a per-mutant numba cache);
+3. ``cosmic-ray init`` lists the mutants; those of the operator subset of ``modules.toml`` are
+   kept (all but the excluded ones with ``--all-operators``), and ``--sample N`` keeps N of them,
+   drawn with ``--seed`` (the rest are marked skipped);
+4. ``cosmic-ray exec`` applies each mutant in the copy and runs the test stages through
+   ``mutation/pytest_mutant.py`` (a per-mutant numba cache); ``--budget-min M`` stops a module's
+   run after M minutes (the mutants not reached count as not run, the module file is restored);
 5. the score (killed / (killed + survived)) and every survivor's diff are printed and written to
    ``--out`` (``mutation-report.json`` and ``.md``).
 
@@ -20,7 +22,7 @@ which numba compiles like any other code.
 Usage::
 
     python mutation/run.py [--modules src/sttrack/geometry/iou.py ...] [--sample N] [--seed S]
-                           [--worktree] [--out DIR] [--keep]
+                           [--budget-min M] [--all-operators] [--worktree] [--out DIR] [--keep]
 """
 
 from __future__ import annotations
@@ -117,18 +119,47 @@ def importers(src_root: Path, module_path: str) -> list[str]:
     return out
 
 
+def _kill_tests_in(tree: Path) -> None:
+    """Kills the process group of every process working in ``tree`` (Linux ``/proc``).
+
+    cosmic-ray starts each mutant's test command in a session of its own, so stopping
+    ``cosmic-ray exec`` leaves the running tests behind; they are found by their working folder.
+    """
+    for cwd in Path("/proc").glob("[0-9]*/cwd"):
+        try:
+            if Path(os.readlink(cwd)) == tree and int(cwd.parent.name) != os.getpid():
+                os.killpg(os.getpgid(int(cwd.parent.name)), 9)
+        except OSError:
+            continue  # gone, or not ours
+
+
 def _run(cmd: list[str], cwd: Path, **kw: Any) -> subprocess.CompletedProcess[str]:
     return subprocess.run(cmd, cwd=cwd, text=True, capture_output=True, check=False, **kw)
 
 
-def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str, Any],
-                  sample: int | None, seed: int, warm: Path) -> dict[str, Any]:
+def selected(operator: str, occurrence: int, settings: dict[str, Any], all_operators: bool) -> bool:
+    """Whether a mutant of ``operator`` (its ``occurrence``-th in the module) is in the run."""
+    if operator.startswith(tuple(settings.get("exclude-operators", ()))):
+        return False
+    if all_operators:
+        return True
+    if operator not in settings.get("operators", ()):
+        return False
+    # NumberReplacer's occurrences alternate between its offsets +1 (even) and -1 (odd)
+    return not (operator == "core/NumberReplacer" and settings.get("number-offsets") == "+1"
+                and occurrence % 2 == 1)
+
+
+def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: dict[str, Any],
+                  sample: int | None, seed: int, warm: Path, all_operators: bool = False,
+                  budget_s: float | None = None) -> dict[str, Any]:
     """Runs one module's mutants; returns its counts and survivors."""
     from cosmic_ray.work_db import WorkDB, use_db
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     bin_dir = Path(sys.executable).parent
     stale = importers(tree / "src", module)
+    tests = [t for stage in stages for t in [*stage, "+"]][:-1]
     test_cmd = [sys.executable, "mutation/pytest_mutant.py", "--warm", str(warm), "--stale",
                 *stale, "--", *tests]
     # Baseline: the exact command the mutants get must pass unmutated (a broken command would
@@ -153,12 +184,15 @@ def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str,
     init = _run([str(bin_dir / "cosmic-ray"), "init", str(cfg), str(db)], tree)
     if init.returncode != 0:
         raise SystemExit(f"{module}: cosmic-ray init failed:\n{init.stderr[-3000:]}")
-    excluded = tuple(settings.get("exclude-operators", ()))
     with use_db(str(db), WorkDB.Mode.open) as work_db:
-        items = list(work_db.pending_work_items)
-        keep = [i for i in items if not any(m.operator_name.startswith(excluded)
-                                            for m in i.mutations)] if excluded else items
+        # pending_work_items comes in a random order: sorted, a seeded sample is reproducible
+        items = sorted(work_db.pending_work_items,
+                       key=lambda i: [(m.start_pos, m.operator_name, m.occurrence)
+                                      for m in i.mutations])
+        keep = [i for i in items if all(selected(m.operator_name, m.occurrence, settings,
+                                                 all_operators) for m in i.mutations)]
         n_excluded = len(items) - len(keep)
+        n_subset = len(keep)
         if sample is not None and sample < len(keep):
             keep = random.Random(f"{seed}:{module}").sample(keep, sample)
         kept = {i.job_id for i in keep}
@@ -167,9 +201,21 @@ def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str,
                 work_db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
                                                            output="not sampled or excluded"))
     t0 = time.perf_counter()
-    ex = _run([str(bin_dir / "cosmic-ray"), "exec", str(cfg), str(db)], tree)
-    if ex.returncode != 0:
-        raise SystemExit(f"{module}: cosmic-ray exec failed:\n{ex.stderr[-3000:]}")
+    pristine = (tree / module).read_bytes()
+    ex = subprocess.Popen([str(bin_dir / "cosmic-ray"), "exec", str(cfg), str(db)], cwd=tree,
+                          text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        _, err = ex.communicate(timeout=budget_s)
+        if ex.returncode != 0:
+            raise SystemExit(f"{module}: cosmic-ray exec failed:\n{err[-3000:]}")
+        stopped = False
+    except subprocess.TimeoutExpired:
+        stopped = True  # the budget ran out; the mutants not reached stay pending
+        ex.kill()
+        ex.communicate()
+        _kill_tests_in(tree)
+    finally:
+        (tree / module).write_bytes(pristine)  # a stopped exec leaves its mutant in place
     seconds = time.perf_counter() - t0
     killed = survived = incompetent = 0
     survivors = []
@@ -187,8 +233,9 @@ def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str,
                 survivors.append({"operator": m.operator_name, "line": m.start_pos[0],
                                   "diff": result.diff})
     scored = killed + survived
-    return {"module": module, "tests": tests, "mutants": len(items), "excluded": n_excluded,
-            "run": len(kept), "killed": killed, "survived": survived,
+    return {"module": module, "stages": stages, "mutants": len(items), "excluded": n_excluded,
+            "in_subset": n_subset, "sampled": len(kept), "run": killed + survived + incompetent,
+            "budget_ran_out": stopped, "killed": killed, "survived": survived,
             "not_run_or_error": incompetent,
             "score": killed / scored if scored else None, "baseline_s": round(baseline_s, 1),
             "seconds": round(seconds, 1), "survivors": sorted(survivors, key=lambda s: s["line"])}
@@ -196,13 +243,14 @@ def mutate_module(tree: Path, module: str, tests: list[str], settings: dict[str,
 
 def markdown(report: dict[str, Any]) -> str:
     """The report as Markdown: a score table, then each survivor's diff."""
-    lines = [f"Mutation run on the {report['tree']}, sample {report['sample'] or 'all'} "
-             f"(seed {report['seed']}).", "",
-             "| module | mutants | run | killed | survived | score |", "|---|---|---|---|---|---|"]
+    lines = [f"Mutation run on the {report['tree']}, operators: {report['operators']}, sample "
+             f"{report['sample'] or 'all'} (seed {report['seed']}).", "",
+             "| module | mutants generated | in the operator set | sampled | run | killed "
+             "| survived | score |", "|---|---|---|---|---|---|---|---|"]
     for m in report["modules"]:
-        score = "-" if m["score"] is None else f"{100 * m['score']:.0f} %"
-        lines.append(f"| {m['module']} | {m['mutants']} | {m['run']} | {m['killed']} | "
-                     f"{m['survived']} | {score} |")
+        score = "-" if m["score"] is None else f"{100 * m['score']:.1f} %"
+        lines.append(f"| {m['module']} | {m['mutants']} | {m['in_subset']} | {m['sampled']} | "
+                     f"{m['run']} | {m['killed']} | {m['survived']} | {score} |")
     for m in report["modules"]:
         for s in m["survivors"]:
             lines += ["", f"Survivor {m['module']}:{s['line']} ({s['operator']}):", "```diff",
@@ -217,6 +265,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modules", nargs="*", default=None, help="module paths (default: all)")
     parser.add_argument("--sample", type=int, default=None, help="mutants per module")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sample")
+    parser.add_argument("--budget-min", type=float, default=None,
+                        help="stop each module's mutants after this many minutes")
+    parser.add_argument("--all-operators", action="store_true",
+                        help="every cosmic-ray operator (but the excluded ones), not the subset")
     parser.add_argument("--worktree", action="store_true",
                         help="mutate a copy of the working tree instead of git HEAD")
     parser.add_argument("--out", type=Path, default=Path("mutation-report"), help="report folder")
@@ -234,17 +286,20 @@ def main(argv: list[str] | None = None) -> int:
         shutil.copytree(REPO / "mutation", tree / "mutation", dirs_exist_ok=True)  # this runner
         print(f"mutating a copy of the {what} in {tree}", file=sys.stderr)
         report: dict[str, Any] = {"tree": what, "sample": args.sample, "seed": args.seed,
+                                  "operators": "all" if args.all_operators else "subset",
                                   "modules": []}
         args.out.mkdir(parents=True, exist_ok=True)
         for module in modules:
             print(f"{module}: ...", file=sys.stderr)
-            result = mutate_module(tree, module, config["modules"][module]["tests"],
+            result = mutate_module(tree, module, config["modules"][module]["stages"],
                                    config.get("settings", {}), args.sample, args.seed,
-                                   tmp / "numba-warm")
+                                   tmp / "numba-warm", args.all_operators,
+                                   None if args.budget_min is None else 60 * args.budget_min)
             report["modules"].append(result)
             score = "-" if result["score"] is None else f"{100 * result['score']:.0f} %"
             print(f"{module}: {result['killed']} killed, {result['survived']} survived of "
-                  f"{result['run']} run ({result['mutants']} mutants): {score} "
+                  f"{result['run']} run ({result['sampled']} sampled, {result['in_subset']} in "
+                  f"the operator set, {result['mutants']} generated): {score} "
                   f"({result['seconds']:.0f} s)", file=sys.stderr)
             for name, text in (("mutation-report.json", json.dumps(report, indent=2) + "\n"),
                                ("mutation-report.md", markdown(report))):

@@ -231,8 +231,7 @@ def test_second_pass_rereads_beyond_the_cache_bound(folders, monkeypatch, worker
 def test_eval_does_not_import_torch(folders):
     """``sttrack eval`` needs no model: importing torch would add ~1 s to every evaluation.
 
-    (pandas still comes in through pyarrow's numpy conversions in data/io.py; see
-    docs/evaluation.md, Performance.)
+    (tests/test_eval_imports.py also keeps pandas and pyarrow.compute out.)
     """
     import subprocess
     import sys

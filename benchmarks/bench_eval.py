@@ -181,6 +181,7 @@ def main() -> None:
     if other_src:
         timed(other_cmd, pythonpath=other_src)
     motmetrics = [sys.executable, "-c", MOTMETRICS_SCRIPT, str(work / "data"), str(work / "tracks")]
+    load_before = os.getloadavg()[0]
     ours = theirs = other = (0.0, 0.0)
     for _ in range(args.repeat):  # interleaved, so that all see the same machine load
         w, c, out = timed(sttrack)
@@ -192,6 +193,8 @@ def main() -> None:
             w, c, mm_out = timed(motmetrics)
             theirs = (min(theirs[0], w) if theirs[0] else w, min(theirs[1], c) if theirs[1] else c)
     print("\n".join(out.splitlines()[:6]))
+    print(f"load average (1 min) {load_before:.1f} before, {os.getloadavg()[0]:.1f} after the "
+          f"timed runs, on {os.cpu_count()} CPUs")
     print(f"sttrack eval (101 cutoffs, MOTA+S-MOTA+MOTP_S+IDF1+HOTA, 3 classes, "
           f"--workers {args.workers}): wall {ours[0]:.2f} s, cpu {ours[1]:.2f} s")
     if other_src:

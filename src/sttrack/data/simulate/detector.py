@@ -252,7 +252,7 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     split_ok_obj = (cls_obj == 0) & (grid.boxes[0, :, 3] > p.split_min_length_m)
     split_dense = episodes(rng, np.broadcast_to(np.where(split_ok_obj, p.split_start_prob, 0.0),
                                                 shape), p.split_mean_frames)
-    partial_dense, partial_frac, gait_lon, gait_lat = _partial_and_gait(rng, grid, p, dt_s)
+    partial_dense, partial_frac, gait_amp, gait_phase = _partial_and_gait(rng, grid, p, dt_s)
 
     t_idx, a_idx, cls, n = t_idx[hit], a_idx[hit], cls[hit], n[hit]
     flat = t_idx * n_obj + a_idx  # rows of the dense grid, gathered flat (the same values)
@@ -282,8 +282,9 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     side = p.occlusion_lateral_gain * r * at(grid.dtheta)
     # partial view: the box covers the seen part (length shrunk by |f|), centred toward its end
     cut = np.where(at(partial_dense), at(partial_frac), 0.0)
-    shift = 0.5 * cut * length + at(gait_lon)
-    gx, gy = _rotate(heading, shift, at(gait_lat))
+    amp, phase = at(gait_amp), at(gait_phase)
+    shift = 0.5 * cut * length + amp * np.sin(phase)
+    gx, gy = _rotate(heading, shift, 0.5 * amp * np.sin(0.5 * phase))
     cx = x + ex + gx - toward * ct - side * st
     cy = y + ey + gy - toward * st + side * ct
 
@@ -426,7 +427,10 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
 
 def _partial_and_gait(rng: np.random.Generator, grid: ObjectGrid, p: DetectorProfile,
                       dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Dense (T, A) partial-view episodes, their signed length fractions, and the gait offsets.
+    """Dense (T, A) partial-view episodes, their signed length fractions, gait amplitude and phase.
+
+    The gait offsets ``amp sin(phase)`` along and ``amp / 2 sin(phase / 2)`` across the heading
+    are taken at the detected rows only.
 
     Episodes start with ``partial_start_prob * (1 + partial_points_ref / (n + 1) + 3 occlusion)``
     per frame; the signed fraction of the length cut away is ``partial_frac_sigma`` times a slowly
@@ -448,7 +452,7 @@ def _partial_and_gait(rng: np.random.Generator, grid: ObjectGrid, p: DetectorPro
     phase0 = np.asarray(rng.uniform(0.0, 4.0 * np.pi, n_obj))
     phase = phase0[None, :] + np.cumsum(2.0 * np.pi * hz * dt_s, axis=0)
     amp = np.where(cls_obj == 1, p.gait_amplitude_m, 0.0)[None, :] * np.clip(speed / 0.5, 0.0, 1.0)
-    return partial, frac, amp * np.sin(phase), 0.5 * amp * np.sin(0.5 * phase)
+    return partial, frac, amp, phase
 
 
 def _false_positives(rng: np.random.Generator, p: DetectorProfile, frames: int,

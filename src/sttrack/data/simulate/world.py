@@ -160,6 +160,8 @@ def chain_pieces(x0: np.ndarray, y0: np.ndarray, h0: np.ndarray, k: np.ndarray,
                  length: np.ndarray, flag: np.ndarray, offsets: np.ndarray) -> list[Curve]:
     """:meth:`Curve.from_pieces` of C curves at once (the same arithmetic, element for element).
 
+    Pinned bit for bit to ``from_pieces`` by ``tests/data/simulate/test_fast_paths.py``.
+
     Args:
         x0: (C,) start x of each curve.
         y0: (C,) start y.
@@ -206,9 +208,14 @@ class Curve:
                     flag: np.ndarray | None = None) -> Curve:
         """Chains pieces of curvature ``k`` and ``length`` from the pose ``(x0, y0, h0)``."""
         k = np.asarray(k, float)
+        length = np.asarray(length, float)
+        h = h0 + np.concatenate([[0.0], np.cumsum(k * length)[:-1]])
+        chord = length * _sinc(0.5 * k * length)
+        hm = h + 0.5 * k * length
+        x = x0 + np.concatenate([[0.0], np.cumsum(chord * np.cos(hm))[:-1]])
+        y = y0 + np.concatenate([[0.0], np.cumsum(chord * np.sin(hm))[:-1]])
         f = np.zeros(len(k), np.int8) if flag is None else np.asarray(flag, np.int8)
-        return chain_pieces(np.array([x0], float), np.array([y0], float), np.array([h0], float),
-                            k, np.asarray(length, float), f, np.array([0, len(k)]))[0]
+        return Curve(x, y, h, k, length, f)
 
     @property
     def total(self) -> float:
@@ -328,11 +335,50 @@ def rounded_polyline(points: np.ndarray, frac: float = 0.9, radius_max_m: float 
     Returns:
         The curve and (M,) arc length at each vertex (at the end of its transition; corners with
         no turn are exact).
+
+    :func:`rounded_polylines` builds many at once with the same arithmetic (bit for bit, pinned by
+    ``tests/data/simulate/test_fast_paths.py``).
     """
     p = np.asarray(points, float)
-    curves, vertex_s = rounded_polylines(p, np.array([0, len(p)]), frac, radius_max_m,
-                                         segment_flags, tangent_cap_m)
-    return curves[0], vertex_s
+    e = np.diff(p, axis=0)
+    seg = np.hypot(e[:, 0], e[:, 1])
+    phi = np.arctan2(e[:, 1], e[:, 0])
+    m = len(p)
+    delta = np.zeros(m)
+    delta[1:-1] = (phi[1:] - phi[:-1] + np.pi) % (2 * np.pi) - np.pi
+    turning = np.abs(delta) > 1e-9
+    share = np.where(turning[:-1] & turning[1:], 0.5 * frac, frac)  # per segment
+    tan_len = np.zeros(m)
+    tau = _transition_tangent(delta)
+    mean_shape = TRANSITION_SHAPE.sum() / len(TRANSITION_SHAPE)
+    if m > 2:
+        cap = np.minimum(share[:-1] * seg[:-1], share[1:] * seg[1:])
+        r_cap = radius_max_m * np.abs(delta[1:-1]) * tau[1:-1] / mean_shape
+        tan_len[1:-1] = np.where(turning[1:-1], np.minimum(cap, r_cap), 0.0)
+    if tangent_cap_m is not None:
+        tan_len = np.minimum(tan_len, tangent_cap_m)
+    trans_len = np.where(turning, tan_len / tau, 0.0)
+    kk = len(TRANSITION_SHAPE)
+    n_seg = m - 1
+    # per segment: its straight part, then the transition at its end vertex
+    k_tab = np.zeros((n_seg, 1 + kk))
+    l_tab = np.zeros((n_seg, 1 + kk))
+    f_tab = np.zeros((n_seg, 1 + kk), np.int8)
+    l_tab[:, 0] = seg - tan_len[:-1] - tan_len[1:]
+    if segment_flags is not None:
+        f_tab[:, 0] = segment_flags
+    end_v = np.arange(1, m)
+    tl = trans_len[end_v]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k_peak = np.where(tl > 0, delta[end_v] / (tl * mean_shape), 0.0)
+    k_tab[:, 1:] = k_peak[:, None] * TRANSITION_SHAPE[None, :]
+    l_tab[:, 1:] = (tl / kk)[:, None]
+    k_flat, l_flat, f_flat = k_tab.ravel(), l_tab.ravel(), f_tab.ravel()
+    ends = np.cumsum(l_flat)
+    vertex_s = np.concatenate([[0.0], ends.reshape(n_seg, 1 + kk)[:, -1]])
+    keep = l_flat > 1e-9
+    curve = Curve.from_pieces(p[0, 0], p[0, 1], phi[0], k_flat[keep], l_flat[keep], f_flat[keep])
+    return curve, vertex_s
 
 
 def rounded_polylines(points: np.ndarray, offsets: np.ndarray, frac: float = 0.9,
@@ -1497,18 +1543,25 @@ def _walk_plan(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: i
 
 def _build_walks(roads: RoadMap, plans: list[_WalkPlan]) -> tuple[list[Curve], list[_WalkerRow]]:
     """The curves and stop tables of the planned walks (every pose of a leg in one call)."""
-    # the poses of every station, leg by leg
+    # the poses of every station and the points beside them, leg by leg
     poses: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in plans]
+    points: list[list[np.ndarray]] = [[] for _ in plans]
     for a in range(roads.legs):
         mine = [q for q, pl in enumerate(plans) if pl.a == a]
         if not mine:
             continue
         parts = [st for q in mine for st in plans[q].stations]
+        lat_all = np.concatenate([np.zeros(len(st)) if lat is None else lat for q in mine
+                                  for st, lat in zip(plans[q].stations, plans[q].lateral,
+                                                     strict=True)])
         x, y, h = roads.direction(a, False).pose_at(np.concatenate(parts))
+        beside = np.stack([x - lat_all * np.sin(h), y + lat_all * np.cos(h)], 1)
         at = 0
         for q in mine:
-            for st in plans[q].stations:
+            for st, lat in zip(plans[q].stations, plans[q].lateral, strict=True):
                 poses[q].append((x[at:at + len(st)], y[at:at + len(st)], h[at:at + len(st)]))
+                if lat is not None:
+                    points[q].append(beside[at:at + len(st)])
                 at += len(st)
     # polylines of the walking pedestrians, in order
     pts_all: list[np.ndarray] = []
@@ -1517,10 +1570,7 @@ def _build_walks(roads: RoadMap, plans: list[_WalkPlan]) -> tuple[list[Curve], l
     for q, pl in enumerate(plans):
         if pl.kind == 0:
             continue
-        pts = []
-        for (x, y, h), lat in zip(poses[q], pl.lateral, strict=True):
-            if lat is not None:
-                pts.append(np.stack([x - lat * np.sin(h), y + lat * np.cos(h)], 1))
+        pts = points[q]
         if pl.kind == 1:
             pts_all.append(pts[0])
             flags_all.append(np.zeros(len(pts[0]) - 1, np.int8))

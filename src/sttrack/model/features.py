@@ -385,8 +385,8 @@ def history_frame_features(
     Args:
         hist_static: (M, T, C) frame-free features (:func:`frame_free_features`).
         hist_rec: (M, T, 13) world-frame records, most recent first.
-        hist_valid: (M, T) bool; slot 0 must be valid.
         hist_time: (M, T) detection times, seconds.
+        hist_valid: (M, T) bool; slot 0 must be valid.
         t_eff: slots to use (<= T).
         t_now: query time, seconds.
 

@@ -8,6 +8,9 @@ these functions instead, which read the buffers of each chunk as the Arrow colum
 them out: a fixed-width data buffer (values), a validity bitmap (LSB first, 1 = valid) and
 offsets into the chunk's buffers (``Array.offset``, in elements, or in bits for bitmaps).
 
+Nor do they use ``pyarrow.compute`` (``Array.cast``, ``is_null``, ``dictionary_encode`` and
+``flatten`` import it: ~0.08 CPU s), except :func:`is_null` on types without a validity bitmap.
+
 :func:`to_numpy` gives what ``to_numpy(zero_copy_only=False)`` gives for the types the tables
 use (integers, floats, booleans, strings); any other type falls back to pyarrow's conversion.
 Results are always fresh, writable arrays (never views of Arrow memory).

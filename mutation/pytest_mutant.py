@@ -67,8 +67,10 @@ def main() -> int:
         env = {**os.environ, "NUMBA_CACHE_DIR": str(cache),
                "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
         for stage in filter(None, stages):
+            # --timeout=0: cosmic-ray's per-mutant timeout governs, not pytest-timeout's 600 s per
+            # test (a cold numba compile of the pinned runs at nice 15 on a loaded machine is longer)
             cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
-                   "-p", "no:randomly", *stage]
+                   "-p", "no:randomly", "--timeout=0", *stage]
             status = subprocess.run(cmd, env=env, check=False).returncode
             if status != 0:
                 return status

@@ -23,6 +23,11 @@ Usage::
 
     python mutation/run.py [--modules src/sttrack/geometry/iou.py ...] [--sample N] [--seed S]
                            [--budget-min M] [--all-operators] [--worktree] [--out DIR] [--keep]
+                           [--reuse DIR]
+
+``--reuse DIR`` runs in the temporary folder a ``--keep`` run left (its tree and its warm numba
+cache: the cache is keyed by the source files' paths, so only the same folder reuses it); it
+implies ``--keep``.
 """
 
 from __future__ import annotations
@@ -273,16 +278,24 @@ def main(argv: list[str] | None = None) -> int:
                         help="mutate a copy of the working tree instead of git HEAD")
     parser.add_argument("--out", type=Path, default=Path("mutation-report"), help="report folder")
     parser.add_argument("--keep", action="store_true", help="keep the temporary copy")
+    parser.add_argument("--reuse", type=Path, default=None,
+                        help="the temporary folder of an earlier --keep run, reused as it is")
     args = parser.parse_args(argv)
     config = tomllib.loads((REPO / "mutation" / "modules.toml").read_text())
     modules = args.modules or list(config["modules"])
     unknown = [m for m in modules if m not in config["modules"]]
     if unknown:
         parser.error(f"not in mutation/modules.toml: {', '.join(unknown)}")
-    tmp = Path(tempfile.mkdtemp(prefix="sttrack-mutation-"))
+    tmp = args.reuse or Path(tempfile.mkdtemp(prefix="sttrack-mutation-"))
+    args.keep = args.keep or args.reuse is not None
     try:
         tree = tmp / "tree"
-        what = copy_tree(tree, args.worktree)
+        if args.reuse:
+            what = "kept tree of an earlier run"
+            for stale in tree.glob(".mutation-*"):
+                stale.unlink()
+        else:
+            what = copy_tree(tree, args.worktree)
         shutil.copytree(REPO / "mutation", tree / "mutation", dirs_exist_ok=True)  # this runner
         print(f"mutating a copy of the {what} in {tree}", file=sys.stderr)
         report: dict[str, Any] = {"tree": what, "sample": args.sample, "seed": args.seed,

@@ -24,9 +24,10 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m ''
 
-# Mutation testing on a temporary copy of git HEAD (docs/testing.md); e.g. make mutate MUTATE_ARGS="--sample 20"
+# Mutation testing on a temporary copy of git HEAD (docs/testing.md), at the lowest priority of the
+# shared machine; e.g. make mutate MUTATE_ARGS="--budget-min 10" (minutes per module) or "--sample 20"
 mutate: $(STAMP)
-	nice -n 10 $(BIN)/python mutation/run.py $(MUTATE_ARGS)
+	nice -n 15 $(BIN)/python mutation/run.py $(MUTATE_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -277,14 +277,18 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     lab = label_objects(np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3]), boxes,
                         labelled, poses, dt, cfg.labels, cfg.range_m)
     t_idx, a_idx = np.nonzero(lab.kept)
+    flat = t_idx * len(cls) + a_idx  # the label rows of the grid, gathered flat (the same values)
+    n_rows = frames * len(cls)
     types = np.asarray([1, 2, 4], np.int8)[cls]
+    true_speed, true_accel = speed.reshape(n_rows, 2), accel.reshape(n_rows, 2)
     labels = BoxTable.from_columns(
-        TableKind.LABELS, timestamps[t_idx], lab.boxes[t_idx, a_idx], types[a_idx],
-        speed=lab.speed[t_idx, a_idx], accel=lab.accel[t_idx, a_idx], object_ids=ids[a_idx],
-        num_lidar_points=points[t_idx, a_idx], difficulty=np.zeros(len(t_idx), np.int8),
-        extra={"sim_visibility": vis[t_idx, a_idx].astype(np.float32),
-               "sim_true_speed_x": speed[t_idx, a_idx, 0], "sim_true_speed_y": speed[t_idx, a_idx, 1],
-               "sim_true_accel_x": accel[t_idx, a_idx, 0], "sim_true_accel_y": accel[t_idx, a_idx, 1]},
+        TableKind.LABELS, timestamps[t_idx], lab.boxes.reshape(n_rows, 7)[flat], types[a_idx],
+        speed=lab.speed.reshape(n_rows, 2)[flat], accel=lab.accel.reshape(n_rows, 2)[flat],
+        object_ids=ids[a_idx], num_lidar_points=points.reshape(n_rows)[flat],
+        difficulty=np.zeros(len(t_idx), np.int8),
+        extra={"sim_visibility": vis.reshape(n_rows)[flat].astype(np.float32),
+               "sim_true_speed_x": true_speed[flat, 0], "sim_true_speed_y": true_speed[flat, 1],
+               "sim_true_accel_x": true_accel[flat, 0], "sim_true_accel_y": true_accel[flat, 1]},
     )
 
     grid = ObjectGrid(boxes=boxes, speed=speed, accel=accel, labelled=labelled, points=points,
@@ -295,7 +299,7 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
         accel=det.accel, scores=det.scores, features=det.features,
         feature_dim=cfg.detector.feature_dim,
         extra={
-            "sim_object_id": det.object_ids.astype(str).astype(object),
+            "sim_object_id": det.object_ids,  # already an object array of str
             "sim_false_positive": np.isin(det.source, [SOURCE_CLUTTER, SOURCE_GHOST]),
             "sim_source": det.source,
         },

@@ -6,9 +6,10 @@ The online tracker builds its features with compiled kernels
 :func:`write_frame_features`, :func:`frame_free_features`), converts states with
 :func:`states_to_world_rows` and appends matched detections with one compiled pass
 (``stt._append_detections``). Here the whole tracker runs a seeded segment twice, once with the
-numpy versions swapped back in, and its
-written tables must agree row for row (same ids; numbers within float32 rounding of one feature
-bit, which the kernels do not even use on this platform).
+numpy versions swapped back in, and its written tables must agree row for row: the same ids,
+and numbers within 1e-6 (on this platform they are bit-identical; the slack is for a libm whose
+sin/cos/log round a float64 differently from numpy's, which may move a float32 feature by one
+ulp). A planted bug in any kernel moves them by far more.
 """
 
 from __future__ import annotations

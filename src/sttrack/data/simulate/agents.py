@@ -404,18 +404,21 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                                                 s_c[i], len_c[i], dist, px[j], py[j])
                     if abs(dy) > lat:
                         continue
-                    cos_dh = math.cos(ph[j] - hq)
                 else:
                     if abs(dy) > lat:
                         continue
                     ahead = dx
-                    cos_dh = math.cos(ph[j] - ph[i])
+                    hq = ph[i]
+                # a candidate that is not nearer than the leader so far changes nothing: its
+                # heading test (a cosine) only for the others
+                g = ahead - 0.5 * (length[i] + length[j])
+                if not g < gap:
+                    continue
+                cos_dh = math.cos(ph[j] - hq)
                 if cos_dh < 0.3:
                     continue
-                g = ahead - 0.5 * (length[i] + length[j])
-                if g < gap:
-                    gap = g
-                    v_lead = v[j] * cos_dh
+                gap = g
+                v_lead = v[j] * cos_dh
             for q in range(n_ped):
                 p = road_peds[q]
                 dxw = ped_xy[t, p, 0] - px[i]

@@ -319,6 +319,41 @@ def _transition_tangent(delta: np.ndarray) -> np.ndarray:
     return np.interp(delta, _TAU_GRID, _TAU_TABLE)
 
 
+
+def _piece_tables(seg: np.ndarray, tan_in: np.ndarray, tan_out: np.ndarray,
+                  segment_flags: np.ndarray | None, trans_len: np.ndarray, delta: np.ndarray,
+                  mean_shape: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flat curvature, length and flag tables of rounded segments' pieces.
+
+    Per segment: its straight part (its length less the tangent lengths at both ends), then the
+    transition at its end vertex as ``len(TRANSITION_SHAPE)`` pieces.
+
+    Args:
+        seg: (S,) segment lengths.
+        tan_in: (S,) tangent length at each segment's start vertex.
+        tan_out: (S,) tangent length at each segment's end vertex.
+        segment_flags: (S,) flags of the straight parts, or None (0).
+        trans_len: (S,) transition length at each end vertex.
+        delta: (S,) heading change at each end vertex.
+        mean_shape: mean of ``TRANSITION_SHAPE``.
+
+    Returns:
+        (S * (1 + K),) curvatures, lengths and int8 flags, segment by segment.
+    """
+    kk = len(TRANSITION_SHAPE)
+    n_seg = len(seg)
+    k_tab = np.zeros((n_seg, 1 + kk))
+    l_tab = np.zeros((n_seg, 1 + kk))
+    f_tab = np.zeros((n_seg, 1 + kk), np.int8)
+    l_tab[:, 0] = seg - tan_in - tan_out
+    if segment_flags is not None:
+        f_tab[:, 0] = segment_flags
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k_peak = np.where(trans_len > 0, delta / (trans_len * mean_shape), 0.0)
+    k_tab[:, 1:] = k_peak[:, None] * TRANSITION_SHAPE[None, :]
+    l_tab[:, 1:] = (trans_len / kk)[:, None]
+    return k_tab.ravel(), l_tab.ravel(), f_tab.ravel()
+
 def rounded_polyline(points: np.ndarray, frac: float = 0.9, radius_max_m: float = FAR,
                      segment_flags: np.ndarray | None = None,
                      tangent_cap_m: np.ndarray | None = None) -> tuple[Curve, np.ndarray]:
@@ -360,20 +395,9 @@ def rounded_polyline(points: np.ndarray, frac: float = 0.9, radius_max_m: float 
     trans_len = np.where(turning, tan_len / tau, 0.0)
     kk = len(TRANSITION_SHAPE)
     n_seg = m - 1
-    # per segment: its straight part, then the transition at its end vertex
-    k_tab = np.zeros((n_seg, 1 + kk))
-    l_tab = np.zeros((n_seg, 1 + kk))
-    f_tab = np.zeros((n_seg, 1 + kk), np.int8)
-    l_tab[:, 0] = seg - tan_len[:-1] - tan_len[1:]
-    if segment_flags is not None:
-        f_tab[:, 0] = segment_flags
     end_v = np.arange(1, m)
-    tl = trans_len[end_v]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k_peak = np.where(tl > 0, delta[end_v] / (tl * mean_shape), 0.0)
-    k_tab[:, 1:] = k_peak[:, None] * TRANSITION_SHAPE[None, :]
-    l_tab[:, 1:] = (tl / kk)[:, None]
-    k_flat, l_flat, f_flat = k_tab.ravel(), l_tab.ravel(), f_tab.ravel()
+    k_flat, l_flat, f_flat = _piece_tables(seg, tan_len[:-1], tan_len[1:], segment_flags,
+                                           trans_len[end_v], delta[end_v], mean_shape)
     ends = np.cumsum(l_flat)
     vertex_s = np.concatenate([[0.0], ends.reshape(n_seg, 1 + kk)[:, -1]])
     keep = l_flat > 1e-9
@@ -428,20 +452,9 @@ def rounded_polylines(points: np.ndarray, offsets: np.ndarray, frac: float = 0.9
     trans_len = np.where(turning, tan_len / tau, 0.0)
     kk = len(TRANSITION_SHAPE)
     n_seg = len(seg)
-    # per segment: its straight part, then the transition at its end vertex
-    k_tab = np.zeros((n_seg, 1 + kk))
-    l_tab = np.zeros((n_seg, 1 + kk))
-    f_tab = np.zeros((n_seg, 1 + kk), np.int8)
-    l_tab[:, 0] = seg - tan_len[start_v] - tan_len[start_v + 1]
-    if segment_flags is not None:
-        f_tab[:, 0] = segment_flags
     end_v = start_v + 1
-    tl = trans_len[end_v]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k_peak = np.where(tl > 0, delta[end_v] / (tl * mean_shape), 0.0)
-    k_tab[:, 1:] = k_peak[:, None] * TRANSITION_SHAPE[None, :]
-    l_tab[:, 1:] = (tl / kk)[:, None]
-    k_flat, l_flat, f_flat = k_tab.ravel(), l_tab.ravel(), f_tab.ravel()
+    k_flat, l_flat, f_flat = _piece_tables(seg, tan_len[start_v], tan_len[end_v], segment_flags,
+                                           trans_len[end_v], delta[end_v], mean_shape)
     ends = _segment_cumsum(l_flat, seg_off * (1 + kk), False)
     vertex_s = np.zeros(len(p))
     vertex_s[end_v] = ends.reshape(n_seg, 1 + kk)[:, -1]

@@ -50,3 +50,17 @@ def test_every_range_bin_is_counted_as_its_own_subset(gt_bins, pr_bins):
     assert counts[1:, MOTA].sum() > 0 and counts[1:, S_MOTA].sum() > 0
     # every gt is in one bin, so the gts of the bins add up to the whole
     np.testing.assert_array_equal(counts[1:].sum(axis=0)[..., F_NUM_GT], counts[0][..., F_NUM_GT])
+
+
+def test_large_error_counts_are_summed_per_state():
+    """``num_large_errors`` of each state sums that state's three speed bins and nothing else
+    (mutants shifting the slice by one field survived: every other test has zeros around it)."""
+    from sttrack.metrics.clear import STATES, summarize
+    from sttrack.metrics.matching import F_LARGE, NUM_FIELDS
+
+    counts = np.zeros((2, 1, NUM_FIELDS), np.int64)
+    counts[:, :, F_NUM_GT] = 10
+    counts[:, :, F_LARGE:F_LARGE + 9] = 10 ** np.arange(9)  # a distinct digit per field
+    counts[:, :, F_LARGE + 9:] = 7  # fields after the last state's
+    result = summarize(counts, (0.0,))
+    assert [result["motp_s"][s]["num_large_errors"] for s in STATES] == [111, 111000, 111000000]

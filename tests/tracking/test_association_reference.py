@@ -42,3 +42,16 @@ def test_giou_equals_the_geometry_module(seed):
     idx = np.arange(len(a))
     np.testing.assert_allclose(giou_3d_pairs(a, b, idx, idx), np.diag(want), atol=1e-12)
     assert (np.diag(want)[:30] > 0).sum() > 10  # the level pairs do overlap
+
+
+@pytest.mark.parametrize("max_dist_m", [1.0, 3.0], ids=["1 m gate", "3 m gate"])
+def test_sparse_pairs_are_exactly_those_within_the_centre_gate(max_dist_m):
+    """The BEV centre-distance gate of giou_pairs: a pair far apart in y but level in x is out
+    (a mutant ``dx * dx - dy * dy`` let such pairs through and survived the suite)."""
+    a, b = _boxes(0)
+    types = np.ones(len(a), np.int8)
+    ii, jj, cc = giou_pairs(a, b, types, types, np.full(len(a), max_dist_m))
+    dist = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    within = set(zip(*np.nonzero(dist <= max_dist_m), strict=True))
+    assert set(zip(ii.tolist(), jj.tolist(), strict=True)) <= within
+    np.testing.assert_allclose(1.0 - cc, giou_3d(a, b)[ii, jj], atol=1e-12)

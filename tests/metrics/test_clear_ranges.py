@@ -64,3 +64,16 @@ def test_large_error_counts_are_summed_per_state():
     counts[:, :, F_LARGE + 9:] = 7  # fields after the last state's
     result = summarize(counts, (0.0,))
     assert [result["motp_s"][s]["num_large_errors"] for s in STATES] == [111, 111000, 111000000]
+
+
+def test_mota_curve_is_nan_without_gt():
+    """A subset with tracks but no gt (a far range bin with only false tracks) has no MOTA: NaN
+    at every cutoff, not 1 - FP (``num_gt > 0`` -> ``>= 0`` survived the suite)."""
+    from sttrack.metrics.clear import mota_curve
+    from sttrack.metrics.matching import F_FP, NUM_FIELDS
+
+    counts = np.zeros((3, NUM_FIELDS), np.int64)
+    counts[:, F_FP] = [3, 1, 0]
+    assert np.isnan(mota_curve(counts)).all()
+    counts[:, F_NUM_GT] = 4
+    np.testing.assert_array_equal(mota_curve(counts), [0.25, 0.75, 1.0])

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from sttrack.cli import main
@@ -22,6 +24,29 @@ def test_staged_output_replaces_only_previous_runs(tmp_path):
     with pytest.raises(InputError, match="not empty"), staged_output(other, True):
         pass
     assert (other / "precious.txt").read_text() == "keep"
+
+
+def test_staging_folder_is_registered_before_it_exists(tmp_path, monkeypatch):
+    """A SIGTERM between creating the staging folder and registering it left the folder behind:
+    at the moment the folder is created, the SIGTERM handler must already know its name."""
+    import os
+
+    from sttrack import pipeline
+
+    seen = []
+    real_mkdir = os.mkdir
+
+    def mkdir(path, mode=0o777, **kw):
+        if Path(path).name.startswith(".run."):
+            seen.append((Path(path) in pipeline._STAGING, Path(path).exists()))
+        return real_mkdir(path, mode, **kw)
+
+    monkeypatch.setattr(os, "mkdir", mkdir)
+    out = tmp_path / "run"
+    with staged_output(out, replace_previous_run=True) as tmp:
+        assert tmp in pipeline._STAGING and tmp.is_dir() and (tmp.stat().st_mode & 0o777) == 0o700
+    assert seen == [(True, False)]
+    assert pipeline._STAGING == [] and out.is_dir()
 
 
 def test_failed_run_leaves_nothing(tmp_path):

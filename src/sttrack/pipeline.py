@@ -13,7 +13,6 @@ import multiprocessing
 import os
 import shutil
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Iterator, Sequence
@@ -47,6 +46,23 @@ def abort_on_sigterm(signum: int, frame: object) -> None:
     os._exit(130)
 
 
+def _new_staging_folder(out: Path) -> Path:
+    """Creates an empty, private staging folder beside ``out``, registered for the SIGTERM handler.
+
+    The name is registered in ``_STAGING`` *before* the folder is created (removing an absent
+    folder is harmless), so a SIGTERM arriving at any point never leaves a staging folder behind
+    (with ``tempfile.mkdtemp`` first, a signal between it and the registration did).
+    """
+    while True:
+        tmp = out.parent / f".{out.name}.{os.urandom(6).hex()}"
+        _STAGING.append(tmp)
+        try:
+            tmp.mkdir(mode=0o700)  # as mkdtemp
+            return tmp
+        except FileExistsError:
+            _STAGING.remove(tmp)
+
+
 @contextmanager
 def staged_output(out: Path, replace_previous_run: bool) -> Iterator[Path]:
     """Yields a temporary folder beside ``out`` that becomes ``out`` when the block succeeds.
@@ -65,8 +81,7 @@ def staged_output(out: Path, replace_previous_run: bool) -> Iterator[Path]:
             raise InputError("output folder exists and is not empty; choose a new one or remove it",
                              path=out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    _STAGING.append(tmp)
+    tmp = _new_staging_folder(out)
     try:
         yield tmp
         (tmp / RUN_MARKER).write_text("written by sttrack\n")

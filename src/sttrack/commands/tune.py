@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -12,7 +10,7 @@ from typing import Any
 import click
 
 from sttrack.commands._common import write_json_atomic
-from sttrack.data.io import DatasetFolder
+from sttrack.data.io import DatasetFolder, write_text_atomic
 
 
 @click.command("tune", context_settings={"help_option_names": ["-h", "--help"]})
@@ -120,11 +118,7 @@ def tune(data: Path, out: Path, tracker_name: str, checkpoint: Path | None,
     if arrays:  # to_toml writes scalars only: the [stt] table's float arrays go right after it
         text = text.replace("[stt]\n", "[stt]\n" + "".join(f"{k} = {v}\n"
                                                              for k, v in arrays.items()), 1)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, out)
+    write_text_atomic(out, text)
     if log_path is not None:
         write_json_atomic(log_path, [dataclasses.asdict(t) for t in trials])
     for c, m in final.metrics.items():

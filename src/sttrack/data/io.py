@@ -257,24 +257,36 @@ def umask_mode(directory: bool = False) -> int:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Opens a temporary file in ``path``'s folder; renames it to ``path`` when the block succeeds.
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """Yields a temporary path beside ``path``; renames it to ``path`` when the block succeeds.
 
-    On any exception (Ctrl-C included) the temporary file is removed, so ``path`` is either the
-    complete new file or untouched. ``mode`` is ``"w"`` (UTF-8 text) or ``"wb"``.
+    For writers that take a file name (Parquet, ``torch.save``, ...). The temporary file has the
+    usual permissions (:func:`umask_mode`). On any exception (Ctrl-C included) it is removed, so
+    ``path`` is either the complete new file or untouched.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        encoding = None if "b" in mode else "utf-8"
-        with os.fdopen(fd, mode, encoding=encoding) as f:
-            yield f
+        os.chmod(tmp, umask_mode())
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Opens a temporary file in ``path``'s folder; renames it to ``path`` when the block succeeds.
+
+    As :func:`atomic_path`; ``mode`` is ``"w"`` (UTF-8 text) or ``"wb"``.
+    """
+    encoding = None if "b" in mode else "utf-8"
+    with atomic_path(path) as tmp, open(tmp, mode, encoding=encoding) as f:
+        yield f
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -285,16 +297,8 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 def atomic_write_table(table: pa.Table, path: Path) -> None:
     """Writes a Parquet file under a temporary name in the target folder, then renames it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, umask_mode())
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _nullable(values: np.ndarray) -> pa.Array:

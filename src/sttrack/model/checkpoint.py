@@ -18,13 +18,12 @@ resume exactly. Configs are JSON strings so that they survive the restricted unp
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from sttrack.data.io import atomic_path
 from sttrack.errors import InputError
 from sttrack.model.features import FRAME_CONVENTION
 from sttrack.model.modules import ModelConfig, STTModel
@@ -57,17 +56,8 @@ def save_checkpoint(path: str | Path, model: STTModel, train_config: dict[str, A
     }
     if training is not None:
         payload["training"] = training
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -13,8 +13,6 @@ Null track speeds or accelerations count as 0, as in the evaluation (DESIGN §5)
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -31,7 +29,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 from scipy.optimize import linear_sum_assignment
 
-from sttrack.data.io import BoxTable, Segment, umask_mode
+from sttrack.data.io import BoxTable, Segment, atomic_open
 from sttrack.errors import InputError
 from sttrack.geometry.transforms import inverse_pose, transform_points
 from sttrack.report.tables import CLASS_TITLES, SPEED_BINS, metric_value, present_classes
@@ -57,16 +55,8 @@ def _save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        f.write(buf.getvalue())
     return path
 
 

@@ -31,13 +31,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from sttrack.data.io import DatasetFolder, Segment
+from sttrack.data.io import DatasetFolder, Segment, atomic_path
 from sttrack.data.schema import TableKind
 from sttrack.errors import InputError
 from sttrack.geometry.iou import iou_3d
@@ -164,15 +162,8 @@ class SampleSet:
 
     def save(self, path: Path) -> None:
         """Writes the set as ``.npz`` atomically."""
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to other names
             np.savez(tmp, **{f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
 
     @classmethod
     def load(cls, path: Path) -> SampleSet:

@@ -16,8 +16,6 @@ does not let us vectorise.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from operator import attrgetter, methodcaller
 from pathlib import Path
@@ -26,7 +24,7 @@ from typing import Any
 import numpy as np
 from google.protobuf.message import DecodeError
 
-from sttrack.data.io import BoxTable, umask_mode
+from sttrack.data.io import BoxTable, atomic_open
 from sttrack.data.schema import TableKind
 from sttrack.data.waymo import proto, wire
 from sttrack.errors import InputError
@@ -283,17 +281,9 @@ def write_objects(path: str | Path, tables: Mapping[str, BoxTable] | Iterable[tu
     """
     path = Path(path)
     items = sorted(tables.items()) if isinstance(tables, Mapping) else list(tables)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())
     count = 0
-    try:
-        with os.fdopen(fd, "wb") as f:
-            for segment, table in items:
-                f.write(encode_objects(segment, table))
-                count += len(table)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        for segment, table in items:
+            f.write(encode_objects(segment, table))
+            count += len(table)
     return count

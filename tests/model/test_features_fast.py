@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from sttrack.model import features as F
+from tests.model.feature_references import history_reference, pair_reference
 
 T, APP = 10, 4
 
@@ -57,17 +58,6 @@ def _histories(m: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return rec, static, times, valid
 
 
-def _history_reference(static, rec, times, valid, t_eff, t_now):
-    valid = valid[:, :t_eff]
-    origin = rec[:, 0, :3].copy()
-    yaw = F.reference_yaw(rec[:, :t_eff], valid)
-    dt = np.where(valid, times[:, :t_eff] - t_now, 0.0)
-    feats = static[:, :t_eff].copy()
-    F.write_frame_features(feats, rec[:, :t_eff], dt, origin[:, None, :], yaw[:, None])
-    feats[~valid] = 0.0
-    return feats, dt.astype(np.float32), origin, yaw
-
-
 @pytest.mark.parametrize(("m", "t_eff", "seed"),
                          [(40, T, 0), (40, 6, 1), (13, 1, 2), (300, T, 3), (0, T, 4)],
                          ids=["full window", "shorter window", "one slot", "many tracks",
@@ -76,7 +66,7 @@ def test_history_features_equal_the_numpy_functions(m, t_eff, seed):
     rec, static, times, valid = _histories(max(m, 13), seed)
     rec, static, times, valid = rec[:m], static[:m], times[:m], valid[:m]
     got = F.history_frame_features(static, rec, times, valid, t_eff, 7.25)
-    want = _history_reference(static, rec, times, valid, t_eff, 7.25)
+    want = history_reference(static, rec, times, valid, t_eff, 7.25)
     for g, w, name in zip(got, want, ("features", "dt", "origin", "yaw"), strict=True):
         assert g.shape == w.shape and g.dtype == w.dtype, name
     np.testing.assert_array_max_ulp(got[0], want[0], maxulp=1)
@@ -105,8 +95,7 @@ def test_pair_features_equal_the_numpy_functions(dt):
     rows = np.sort(rng.integers(0, 12, 50))
     cols = rng.integers(0, 30, 50)
     got = F.pair_frame_features(det_static, det_rec, cols, rows, dt, origin, yaw)
-    want = det_static[cols]
-    F.write_frame_features(want, det_rec[cols], np.full(len(cols), dt), origin[rows], yaw[rows])
+    want = pair_reference(det_static, det_rec, cols, rows, dt, origin, yaw)
     assert got.dtype == np.float32 and got.shape == want.shape
     np.testing.assert_array_max_ulp(got, want, maxulp=1)
     empty = F.pair_frame_features(det_static, det_rec, cols[:0], rows[:0], dt, origin, yaw)

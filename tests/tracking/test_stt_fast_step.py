@@ -22,24 +22,8 @@ import sttrack.tracking.stt as stt
 from sttrack.model import features as F
 from sttrack.model.checkpoint import load_model
 from sttrack.model.modules import ModelConfig, STTModel
+from tests.model.feature_references import history_reference, pair_reference
 from tests.training.synthetic import labelled_segment
-
-
-def _history_reference(hist_static, hist_rec, hist_time, hist_valid, t_eff, t_now):
-    valid = hist_valid[:, :t_eff]
-    origin = hist_rec[:, 0, :3].copy()
-    yaw = F.reference_yaw(hist_rec[:, :t_eff], valid)
-    dt = np.where(valid, hist_time[:, :t_eff] - t_now, 0.0)
-    feats = hist_static[:, :t_eff].copy()
-    F.write_frame_features(feats, hist_rec[:, :t_eff], dt, origin[:, None, :], yaw[:, None])
-    feats[~valid] = 0.0
-    return feats, dt.astype(np.float32), origin, yaw
-
-
-def _pair_reference(static, rec, cols, rows, dt, origin, yaw):
-    feats = static[cols]
-    F.write_frame_features(feats, rec[cols], np.full(len(cols), dt), origin[rows], yaw[rows])
-    return feats
 
 
 def _append_reference(hist_rec, hist_static, hist_time, hist_valid, size, ti, di, rec, static,
@@ -78,8 +62,8 @@ def test_step_outputs_equal_the_numpy_reference(objects, fp, seed, monkeypatch):
     seg.detections.boxes[:, 3:6] *= rng.uniform(0.8, 1.15, (len(seg.detections), 3))
     seg.detections.speed[rng.uniform(size=len(seg.detections)) < 0.1] = np.nan
     got = _run(model, seg)
-    monkeypatch.setattr(stt, "history_frame_features", _history_reference)
-    monkeypatch.setattr(stt, "pair_frame_features", _pair_reference)
+    monkeypatch.setattr(stt, "history_frame_features", history_reference)
+    monkeypatch.setattr(stt, "pair_frame_features", pair_reference)
     monkeypatch.setattr(stt, "frame_free_rows", F.frame_free_features)
     monkeypatch.setattr(stt, "states_to_world_rows", F.states_to_world)
     monkeypatch.setattr(stt, "_append_detections", _append_reference)

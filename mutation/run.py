@@ -155,6 +155,62 @@ def selected(operator: str, occurrence: int, settings: dict[str, Any], all_opera
                 and occurrence % 2 == 1)
 
 
+def inert_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int], str]]:
+    """Spans of ``source`` where a mutant cannot change behaviour, by construction.
+
+    - Annotations (of arguments, returns and annotated assignments): the mutated modules use
+      ``from __future__ import annotations``, so annotations are strings nobody evaluates (an
+      ``int | None`` turned into ``int & None`` is never computed).
+    - The ``cache=`` argument of a ``numba.njit`` / ``numba.jit`` decorator: it decides whether a
+      compiled function is stored on disk, not what it computes (as ``core/RemoveDecorator``,
+      excluded in ``modules.toml``).
+
+    Args:
+        source: a module's text.
+
+    Returns:
+        ((first line, first column), (last line, end column), reason) per span; lines from 1,
+        columns from 0, as cosmic-ray's mutation positions.
+    """
+    tree = ast.parse(source)
+    if not any(isinstance(n, ast.ImportFrom) and n.module == "__future__"
+               and any(a.name == "annotations" for a in n.names) for n in tree.body):
+        annotations: list[ast.expr] = []
+    else:
+        annotations = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.arg) and node.annotation is not None:
+                annotations.append(node.annotation)
+            elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.returns:
+                annotations.append(node.returns)
+            elif isinstance(node, ast.AnnAssign):
+                annotations.append(node.annotation)
+    spans = [((a.lineno, a.col_offset), (a.end_lineno or a.lineno, a.end_col_offset or 0),
+              "annotation") for a in annotations]
+    for node in ast.walk(tree):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for deco in node.decorator_list:
+            if isinstance(deco, ast.Call) and ast.unparse(deco.func) in (
+                    "numba.njit", "numba.jit", "njit", "jit"):
+                for kw in deco.keywords:
+                    if kw.arg == "cache":
+                        v = kw.value
+                        spans.append(((v.lineno, v.col_offset),
+                                      (v.end_lineno or v.lineno, v.end_col_offset or 0),
+                                      "numba cache flag"))
+    return spans
+
+
+def inert_reason(spans: list[tuple[tuple[int, int], tuple[int, int], str]],
+                 start: tuple[int, int], end: tuple[int, int]) -> str | None:
+    """The reason of the inert span holding the mutated text ``start``..``end``, if any."""
+    for lo, hi, reason in spans:
+        if lo <= tuple(start) and tuple(end) <= hi:
+            return reason
+    return None
+
+
 def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: dict[str, Any],
                   sample: int | None, seed: int, warm: Path, all_operators: bool = False,
                   budget_s: float | None = None) -> dict[str, Any]:
@@ -197,6 +253,14 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
         keep = [i for i in items if all(selected(m.operator_name, m.occurrence, settings,
                                                  all_operators) for m in i.mutations)]
         n_excluded = len(items) - len(keep)
+        spans = inert_spans((tree / module).read_text())
+        inert: dict[str, int] = {}
+        for i in list(keep):
+            reason = next(filter(None, (inert_reason(spans, m.start_pos, m.end_pos)
+                                        for m in i.mutations)), None)
+            if reason is not None:
+                inert[reason] = inert.get(reason, 0) + 1
+                keep.remove(i)
         n_subset = len(keep)
         if sample is not None and sample < len(keep):
             keep = random.Random(f"{seed}:{module}").sample(keep, sample)
@@ -239,7 +303,8 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
                                   "diff": result.diff})
     scored = killed + survived
     return {"module": module, "stages": stages, "mutants": len(items), "excluded": n_excluded,
-            "in_subset": n_subset, "sampled": len(kept), "run": killed + survived + incompetent,
+            "in_subset": n_subset, "inert": inert, "sampled": len(kept),
+            "run": killed + survived + incompetent,
             "budget_ran_out": stopped, "killed": killed, "survived": survived,
             "not_run_or_error": incompetent,
             "score": killed / scored if scored else None, "baseline_s": round(baseline_s, 1),
@@ -250,12 +315,13 @@ def markdown(report: dict[str, Any]) -> str:
     """The report as Markdown: a score table, then each survivor's diff."""
     lines = [f"Mutation run on the {report['tree']}, operators: {report['operators']}, sample "
              f"{report['sample'] or 'all'} (seed {report['seed']}).", "",
-             "| module | mutants generated | in the operator set | sampled | run | killed "
-             "| survived | score |", "|---|---|---|---|---|---|---|---|"]
+             "| module | mutants generated | in the operator set | inert (not run) | sampled | run "
+             "| killed | survived | score |", "|---|---|---|---|---|---|---|---|---|"]
     for m in report["modules"]:
         score = "-" if m["score"] is None else f"{100 * m['score']:.1f} %"
-        lines.append(f"| {m['module']} | {m['mutants']} | {m['in_subset']} | {m['sampled']} | "
-                     f"{m['run']} | {m['killed']} | {m['survived']} | {score} |")
+        inert = ", ".join(f"{n} {why}" for why, n in sorted(m.get("inert", {}).items())) or "0"
+        lines.append(f"| {m['module']} | {m['mutants']} | {m['in_subset']} | {inert} | "
+                     f"{m['sampled']} | {m['run']} | {m['killed']} | {m['survived']} | {score} |")
     for m in report["modules"]:
         for s in m["survivors"]:
             lines += ["", f"Survivor {m['module']}:{s['line']} ({s['operator']}):", "```diff",

@@ -1,0 +1,80 @@
+"""mutation/run.py's choice of mutants: the operator subset and the inert spans it never runs."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def runner():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location("mutation_run", ROOT / "mutation" / "run.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["mutation_run"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+SOURCE = '''from __future__ import annotations
+import numba
+
+@numba.njit(cache=True, fastmath=False)
+def f(x: int | None, y: float = 1 + 2) -> tuple[int, ...] | None:
+    z: int | float = x | 1
+    return z
+'''
+
+
+def _pos(line: int, text: str, needle: str, nth: int = 0) -> tuple[tuple[int, int], tuple[int, int]]:
+    row = text.splitlines()[line - 1]
+    col = -1
+    for _ in range(nth + 1):
+        col = row.index(needle, col + 1)
+    return (line, col), (line, col + len(needle))
+
+
+def test_annotations_and_the_numba_cache_flag_are_inert(runner) -> None:  # type: ignore[no-untyped-def]
+    spans = runner.inert_spans(SOURCE)
+    reason = lambda line, needle, nth=0: runner.inert_reason(spans, *_pos(line, SOURCE, needle, nth))  # noqa: E731
+    assert reason(4, "True") == "numba cache flag"
+    assert reason(4, "False") is None          # fastmath changes results: it is mutated
+    assert reason(5, "|") == "annotation"       # int | None
+    assert reason(5, "|", 1) == "annotation"    # the return annotation's
+    assert reason(5, "+") is None               # a default value is code
+    assert reason(5, "1") is None
+    assert reason(6, "|") == "annotation"       # z: int | float
+    assert reason(6, "|", 1) is None            # ... = x | 1 is code
+    assert reason(6, "1") is None
+
+
+def test_annotations_are_code_without_the_future_import(runner) -> None:  # type: ignore[no-untyped-def]
+    source = SOURCE.split("\n", 1)[1]
+    spans = runner.inert_spans(source)
+    assert runner.inert_reason(spans, *_pos(4, source, "|")) is None
+    assert runner.inert_reason(spans, *_pos(3, source, "True")) == "numba cache flag"
+
+
+def test_the_mutated_modules_use_postponed_annotations(runner) -> None:  # type: ignore[no-untyped-def]
+    """The annotation rule holds only under ``from __future__ import annotations``."""
+    import tomllib
+    modules = tomllib.loads((ROOT / "mutation" / "modules.toml").read_text())["modules"]
+    for module in modules:
+        spans = runner.inert_spans((ROOT / module).read_text())
+        assert any(reason == "annotation" for *_, reason in spans), module
+
+
+def test_operator_subset(runner) -> None:  # type: ignore[no-untyped-def]
+    settings = {"operators": ["core/NumberReplacer", "core/ReplaceAndWithOr"],
+                "number-offsets": "+1", "exclude-operators": ["core/RemoveDecorator"]}
+    assert runner.selected("core/ReplaceAndWithOr", 3, settings, False)
+    assert not runner.selected("core/ReplaceOrWithAnd", 0, settings, False)
+    assert runner.selected("core/ReplaceOrWithAnd", 0, settings, True)
+    assert runner.selected("core/NumberReplacer", 4, settings, False)      # n + 1
+    assert not runner.selected("core/NumberReplacer", 5, settings, False)  # n - 1
+    assert not runner.selected("core/RemoveDecorator", 0, settings, True)

@@ -34,6 +34,7 @@ Works on the dense ``(T, A)`` grid of frames x objects of one segment. With ``g(
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numba
 import numpy as np
@@ -262,87 +263,21 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
 
     m = len(t_idx)
     box = at(grid.boxes)
-    x, y = box[:, 0], box[:, 1]
-    length, width, height, heading = box[:, 3], box[:, 4], box[:, 5], box[:, 6]
-    r = np.hypot(x, y)
-    vis = at(grid.visibility)
-    occ = 1.0 - vis
-
-    # --- box errors
-    g = (1.0 + r / p.error_range_scale_m) * (1.0 + np.sqrt(p.error_points_ref / (n + 1.0)))
-    sb, sw = per_class(p.center_bias_sigma_m), per_class(p.center_white_sigma_m)
     white = rng.standard_normal((m, 8))
-    e_lon = g * per_class(p.longitudinal_factor) * (sb * at(bias_lon) + sw * white[:, 0])
-    e_lat = g * (sb * at(bias_lat) + sw * white[:, 1])
-    ex, ey = _rotate(heading, e_lon, e_lat)
-    theta = np.arctan2(y, x)
-    ct, st = np.cos(theta), np.sin(theta)
-    extent = 0.5 * (np.abs(length * np.cos(heading - theta)) + np.abs(width * np.sin(heading - theta)))
-    toward = p.occlusion_bias_frac * occ * extent
-    side = p.occlusion_lateral_gain * r * at(grid.dtheta)
-    # partial view: the box covers the seen part (length shrunk by |f|), centred toward its end
-    cut = np.where(at(partial_dense), at(partial_frac), 0.0)
-    amp, phase = at(gait_amp), at(gait_phase)
-    shift = 0.5 * cut * length + amp * np.sin(phase)
-    gx, gy = _rotate(heading, shift, 0.5 * amp * np.sin(0.5 * phase))
-    cx = x + ex + gx - toward * ct - side * st
-    cy = y + ey + gy - toward * st + side * ct
-
-    factor = 1.0 + size_bias[a_idx] + white[:, 2:5] * per_class(p.size_white_sigma_frac)[:, None]
-    shrink = p.occlusion_shrink_frac * occ
-    det_l = np.maximum(length * factor[:, 0] * (1.0 - shrink) * (1.0 - np.abs(cut)), 0.1 * length)
-    det_w = np.maximum(width * factor[:, 1] * (1.0 - shrink), 0.1 * width)
-    det_h = np.maximum(height * factor[:, 2] * (1.0 - 0.3 * shrink), 0.1 * height)
-    det_z = 0.5 * det_h + 0.03 * g * white[:, 5]
-
-    h_err = g * (per_class(p.heading_bias_sigma_rad) * at(bias_head)
-                 + per_class(p.heading_white_sigma_rad) * white[:, 6])
-    det_heading = wrap_angle(heading + h_err + np.pi * at(flipped_dense))
-
-    # --- score from box quality (IoU against the ground truth, axis-aligned in its frame)
-    dx, dy = cx - x, cy - y
-    ch, sh = np.cos(heading), np.sin(heading)
-    d_lon = dx * ch + dy * sh
-    d_lat = -dx * sh + dy * ch
-    o_l = np.clip(np.minimum(0.5 * length, d_lon + 0.5 * det_l)
-                  - np.maximum(-0.5 * length, d_lon - 0.5 * det_l), 0.0, None)
-    o_w = np.clip(np.minimum(0.5 * width, d_lat + 0.5 * det_w)
-                  - np.maximum(-0.5 * width, d_lat - 0.5 * det_w), 0.0, None)
-    o_h = np.clip(np.minimum(height, det_z + 0.5 * det_h) - np.maximum(0.0, det_z - 0.5 * det_h),
-                  0.0, None)
-    h_mod = np.abs(wrap_angle(2.0 * h_err) / 2.0)
-    inter = o_l * o_w * o_h * np.clip(1.0 - 1.2 * h_mod, 0.0, 1.0)
-    iou = inter / np.maximum(length * width * height + det_l * det_w * det_h - inter, 1e-9)
-    score_logit = (per_class(p.score_bias) + p.score_iou_gain * (iou - 0.7)
-                   + p.score_points_gain * np.log1p(n) / np.log(1000.0)
-                   + p.score_sigma * (0.6 * at(score_latent) + 0.8 * white[:, 7]))
-
-    # --- motion estimates
-    gt_speed = at(grid.speed)
-    gt_accel = at(grid.accel)
-    speed = np.linalg.norm(gt_speed, axis=1)
-    static = speed < p.static_speed_mps
-    range_factor = 1.0 + r / 100.0
-    sig_v = np.where(static, p.velocity_sigma_static_mps,
-                     p.velocity_sigma_moving_mps + p.velocity_sigma_per_speed * speed) * range_factor
-    sig_a = np.where(static, p.accel_sigma_static_mps2,
-                     p.accel_sigma_moving_mps2 * (1.0 + 0.03 * speed)) * range_factor
-    mo = [at(mm) for mm in motion]
-    vx_e, vy_e = _rotate(heading, sig_v * mo[0], 0.7 * sig_v * mo[1])
-    ax_e, ay_e = _rotate(heading, sig_a * mo[2], 0.7 * sig_a * mo[3])
-    det_speed = gt_speed + np.stack([vx_e, vy_e], axis=1)
-    det_accel = p.accel_gain * gt_accel + np.stack([ax_e, ay_e], axis=1)
+    boxes, score_logit, det_speed, det_accel, sig_f = _detected_rows(
+        p, cls, n, box, at(grid.visibility), at(grid.dtheta),
+        np.where(at(partial_dense), at(partial_frac), 0.0), at(gait_amp), at(gait_phase),
+        at(bias_lon), at(bias_lat), at(bias_head), at(flipped_dense), size_bias[a_idx], white,
+        at(score_latent), at(grid.speed), at(grid.accel), [at(mm) for mm in motion])
 
     # --- types (cyclists confused with pedestrians)
     det_cls = cls.copy()
     det_cls[(cls == 2) & (rng.uniform(size=m) < p.cyclist_as_pedestrian_prob)] = 1
 
     # --- appearance
-    sig_f = p.feature_sigma + p.feature_occlusion_sigma * occ + p.feature_range_sigma * r / 75.0
     feats = _observe(latent_app, a_idx, sig_f, rng.standard_normal((m, dim)),
                      float(np.sqrt(max(dim, 1))))
 
-    boxes = np.stack([cx, cy, det_z, det_l, det_w, det_h, det_heading], axis=1)
     split = at(split_dense)
     keep = ~split
     out_boxes = [boxes[keep]]
@@ -423,6 +358,193 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
         object_ids=np.concatenate(out_ids).astype(object)[order],
         source=np.concatenate(out_src)[order],
     )
+
+
+def _detected_rows(p: DetectorProfile, cls: np.ndarray, n: np.ndarray, box: np.ndarray,
+                   vis: np.ndarray, dtheta: np.ndarray, cut: np.ndarray, amp: np.ndarray,
+                   phase: np.ndarray, bias_lon: np.ndarray, bias_lat: np.ndarray,
+                   bias_head: np.ndarray, flipped: np.ndarray, size_bias: np.ndarray,
+                   white: np.ndarray, score_latent: np.ndarray, gt_speed: np.ndarray,
+                   gt_accel: np.ndarray, motion: list[np.ndarray]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Box, score and motion of the detected rows: box errors, IoU score, motion errors.
+
+    The transcendental functions run in numpy (their bits are numpy's), the arithmetic around
+    them in two numba passes that apply numpy's operations in numpy's order (pinned to the numpy
+    expressions by ``tests/data/simulate/test_detector_rows.py``).
+
+    Args:
+        p: noise levels.
+        cls: (R,) class index.
+        n: (R,) lidar points (float).
+        box: (R, 7) true boxes.
+        vis: (R,) visible fraction.
+        dtheta: (R,) azimuth offset of the visible part.
+        cut: (R,) signed length fraction of a partial view (0 outside one).
+        amp: (R,) gait amplitude.
+        phase: (R,) gait phase.
+        bias_lon: (R,) AR(1) longitudinal centre bias.
+        bias_lat: (R,) AR(1) lateral centre bias.
+        bias_head: (R,) AR(1) heading bias.
+        flipped: (R,) bool: in a 180-degree flip episode.
+        size_bias: (R, 3) per-object size bias.
+        white: (R, 8) white normals.
+        score_latent: (R,) AR(1) score latent.
+        gt_speed: (R, 2) true velocity.
+        gt_accel: (R, 2) true acceleration.
+        motion: four (R,) AR(1) motion latents.
+
+    Returns:
+        (R, 7) detected boxes, (R,) score logits, (R, 2) speed and acceleration estimates and
+        (R,) appearance noise levels.
+    """
+    x, y, heading = box[:, 0], box[:, 1], box[:, 6]
+    r = np.hypot(x, y)
+    theta = np.arctan2(y, x)
+    ch, sh = np.cos(heading), np.sin(heading)
+    rel = heading - theta
+    trig = np.stack([ch, sh, np.cos(theta), np.sin(theta), np.cos(rel), np.sin(rel),
+                     np.sin(phase), np.sin(0.5 * phase)])
+    tables = np.stack([np.asarray(v, np.float64) for v in (
+        p.longitudinal_factor, p.center_bias_sigma_m, p.center_white_sigma_m,
+        p.size_white_sigma_frac, p.heading_bias_sigma_rad, p.heading_white_sigma_rad,
+        p.score_bias)])
+    out, g, h_err = _box_errors(
+        np.ascontiguousarray(cls, np.int64), n, np.ascontiguousarray(box), r, trig, vis, dtheta,
+        np.ascontiguousarray(cut, np.float64), amp, np.ascontiguousarray(bias_lon),
+        np.ascontiguousarray(bias_lat), np.ascontiguousarray(bias_head),
+        np.ascontiguousarray(flipped, np.bool_), np.ascontiguousarray(size_bias), white, tables,
+        p.error_range_scale_m, p.error_points_ref, p.occlusion_bias_frac,
+        p.occlusion_lateral_gain, p.occlusion_shrink_frac)
+    out[:, 6] = wrap_angle(out[:, 6])
+    h_wrap = wrap_angle(2.0 * h_err)
+    log_n = np.log1p(n)
+    consts = np.array([p.score_iou_gain, p.score_points_gain, float(np.log(1000.0)),
+                       p.score_sigma, p.static_speed_mps, p.velocity_sigma_static_mps,
+                       p.velocity_sigma_moving_mps, p.velocity_sigma_per_speed,
+                       p.accel_sigma_static_mps2, p.accel_sigma_moving_mps2, p.accel_gain,
+                       p.feature_sigma, p.feature_occlusion_sigma, p.feature_range_sigma])
+    score_logit, det_speed, det_accel, sig_f = _score_and_motion(
+        np.ascontiguousarray(cls, np.int64), np.ascontiguousarray(box), out, g, h_wrap, log_n, r,
+        trig, vis, np.ascontiguousarray(score_latent), white, np.ascontiguousarray(gt_speed),
+        np.ascontiguousarray(gt_accel), np.stack(motion), tables, consts)
+    return out, score_logit, det_speed, det_accel, sig_f
+
+
+@numba.njit(cache=True, inline="always")
+def _np_max(a: float, b: float) -> float:
+    """``np.maximum`` of two floats (NaN-propagating, the first of equals)."""
+    return a if (a >= b or a != a) else b
+
+
+@numba.njit(cache=True, inline="always")
+def _np_min(a: float, b: float) -> float:
+    """``np.minimum`` of two floats (NaN-propagating, the first of equals)."""
+    return a if (a <= b or a != a) else b
+
+
+@numba.njit(cache=True)
+def _box_errors(cls: np.ndarray, n: np.ndarray, box: np.ndarray, r: np.ndarray, trig: np.ndarray,
+                vis: np.ndarray, dtheta: np.ndarray, cut: np.ndarray, amp: np.ndarray,
+                bias_lon: np.ndarray, bias_lat: np.ndarray, bias_head: np.ndarray,
+                flipped: np.ndarray, size_bias: np.ndarray, white: np.ndarray,
+                tables: np.ndarray, range_scale: float, points_ref: float, bias_frac: float,
+                lateral_gain: float, shrink_frac: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The detected boxes (heading not yet wrapped), the error scale ``g`` and the heading error."""
+    rows = len(n)
+    out = np.empty((rows, 7))
+    g_out = np.empty(rows)
+    h_out = np.empty(rows)
+    for q in range(rows):
+        c = cls[q]
+        x, y = box[q, 0], box[q, 1]
+        length, width, height, heading = box[q, 3], box[q, 4], box[q, 5], box[q, 6]
+        ch, sh, ct, st = trig[0, q], trig[1, q], trig[2, q], trig[3, q]
+        occ = 1.0 - vis[q]
+        g = (1.0 + r[q] / range_scale) * (1.0 + math.sqrt(points_ref / (n[q] + 1.0)))
+        sb, sw = tables[1, c], tables[2, c]
+        e_lon = g * tables[0, c] * (sb * bias_lon[q] + sw * white[q, 0])
+        e_lat = g * (sb * bias_lat[q] + sw * white[q, 1])
+        ex = e_lon * ch - e_lat * sh
+        ey = e_lon * sh + e_lat * ch
+        extent = 0.5 * (abs(length * trig[4, q]) + abs(width * trig[5, q]))
+        toward = bias_frac * occ * extent
+        side = lateral_gain * r[q] * dtheta[q]
+        cut_q = cut[q]
+        shift = 0.5 * cut_q * length + amp[q] * trig[6, q]
+        lat = 0.5 * amp[q] * trig[7, q]
+        gx = shift * ch - lat * sh
+        gy = shift * sh + lat * ch
+        out[q, 0] = x + ex + gx - toward * ct - side * st
+        out[q, 1] = y + ey + gy - toward * st + side * ct
+        swf = tables[3, c]
+        f0 = 1.0 + size_bias[q, 0] + white[q, 2] * swf
+        f1 = 1.0 + size_bias[q, 1] + white[q, 3] * swf
+        f2 = 1.0 + size_bias[q, 2] + white[q, 4] * swf
+        shrink = shrink_frac * occ
+        det_h = _np_max(height * f2 * (1.0 - 0.3 * shrink), 0.1 * height)
+        out[q, 2] = 0.5 * det_h + 0.03 * g * white[q, 5]
+        out[q, 3] = _np_max(length * f0 * (1.0 - shrink) * (1.0 - abs(cut_q)), 0.1 * length)
+        out[q, 4] = _np_max(width * f1 * (1.0 - shrink), 0.1 * width)
+        out[q, 5] = det_h
+        h_err = g * (tables[4, c] * bias_head[q] + tables[5, c] * white[q, 6])
+        out[q, 6] = heading + h_err + math.pi * (1.0 if flipped[q] else 0.0)
+        g_out[q] = g
+        h_out[q] = h_err
+    return out, g_out, h_out
+
+
+@numba.njit(cache=True)
+def _score_and_motion(cls: np.ndarray, box: np.ndarray, det: np.ndarray, g: np.ndarray,
+                      h_wrap: np.ndarray, log_n: np.ndarray, r: np.ndarray, trig: np.ndarray,
+                      vis: np.ndarray, score_latent: np.ndarray, white: np.ndarray,
+                      gt_speed: np.ndarray, gt_accel: np.ndarray, motion: np.ndarray,
+                      tables: np.ndarray, consts: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Score logits (IoU against the true box), motion estimates and appearance noise levels."""
+    rows = len(g)
+    logit = np.empty(rows)
+    speed_out = np.empty((rows, 2))
+    accel_out = np.empty((rows, 2))
+    sig_f = np.empty(rows)
+    iou_gain, points_gain, log_1000, score_sigma = consts[0], consts[1], consts[2], consts[3]
+    for q in range(rows):
+        x, y = box[q, 0], box[q, 1]
+        length, width, height = box[q, 3], box[q, 4], box[q, 5]
+        det_z, det_l, det_w, det_h = det[q, 2], det[q, 3], det[q, 4], det[q, 5]
+        ch, sh = trig[0, q], trig[1, q]
+        dx, dy = det[q, 0] - x, det[q, 1] - y
+        d_lon = dx * ch + dy * sh
+        d_lat = -dx * sh + dy * ch
+        o_l = _np_max(_np_min(0.5 * length, d_lon + 0.5 * det_l)
+                      - _np_max(-0.5 * length, d_lon - 0.5 * det_l), 0.0)
+        o_w = _np_max(_np_min(0.5 * width, d_lat + 0.5 * det_w)
+                      - _np_max(-0.5 * width, d_lat - 0.5 * det_w), 0.0)
+        o_h = _np_max(_np_min(height, det_z + 0.5 * det_h) - _np_max(0.0, det_z - 0.5 * det_h),
+                      0.0)
+        h_mod = abs(h_wrap[q] / 2.0)
+        inter = o_l * o_w * o_h * _np_min(_np_max(1.0 - 1.2 * h_mod, 0.0), 1.0)
+        iou = inter / _np_max(length * width * height + det_l * det_w * det_h - inter, 1e-9)
+        logit[q] = (tables[6, cls[q]] + iou_gain * (iou - 0.7) + points_gain * log_n[q] / log_1000
+                    + score_sigma * (0.6 * score_latent[q] + 0.8 * white[q, 7]))
+        vx, vy = gt_speed[q, 0], gt_speed[q, 1]
+        speed = math.sqrt(vx * vx + vy * vy)
+        range_factor = 1.0 + r[q] / 100.0
+        if speed < consts[4]:
+            sig_v = consts[5] * range_factor
+            sig_a = consts[8] * range_factor
+        else:
+            sig_v = (consts[6] + consts[7] * speed) * range_factor
+            sig_a = (consts[9] * (1.0 + 0.03 * speed)) * range_factor
+        lon, lat = sig_v * motion[0, q], 0.7 * sig_v * motion[1, q]
+        speed_out[q, 0] = vx + (lon * ch - lat * sh)
+        speed_out[q, 1] = vy + (lon * sh + lat * ch)
+        lon, lat = sig_a * motion[2, q], 0.7 * sig_a * motion[3, q]
+        accel_out[q, 0] = consts[10] * gt_accel[q, 0] + (lon * ch - lat * sh)
+        accel_out[q, 1] = consts[10] * gt_accel[q, 1] + (lon * sh + lat * ch)
+        sig_f[q] = consts[11] + consts[12] * (1.0 - vis[q]) + consts[13] * r[q] / 75.0
+    return logit, speed_out, accel_out, sig_f
 
 
 def _partial_and_gait(rng: np.random.Generator, grid: ObjectGrid, p: DetectorProfile,

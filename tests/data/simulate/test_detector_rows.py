@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from sttrack.data.simulate.config import DetectorProfile
-from sttrack.data.simulate.detector import _detected_rows
+from sttrack.data.simulate.detector import (
+    _detected_rows,
+    _frame_score_order,
+    _pairwise_sum,
+    _unit,
+    _unit32,
+)
 from sttrack.geometry.transforms import wrap_angle
 
 
@@ -145,3 +151,33 @@ def test_detected_rows_inputs_cover_the_edge_cases():
     assert (np.abs(cut) == 0.6).any() and (cut == 0).any() and (amp > 0).any()
     assert (speed == p.static_speed_mps).any() and (speed < p.static_speed_mps).any()
     assert args[11].any() and (box[:, 0] == 0).any()
+
+
+@pytest.mark.parametrize("dim", [1, 3, 7, 8, 9, 16, 17, 31, 128, 129])
+def test_unit32_is_numpys_unit_then_float32(dim):
+    rng = np.random.default_rng(dim)
+    v = rng.standard_normal((3000, dim)) * rng.choice([1.0, 1e-12, 1e4, 0.0], (3000, 1),
+                                                      p=[0.85, 0.05, 0.05, 0.05])
+    v[5, 0] = np.nan  # one NaN: numpy divides the whole row by a NaN norm
+    rows = rng.permutation(3000)[:2500]
+    want = _unit(v).astype(np.float32)[rows]
+    assert _unit32(v, rows).tobytes() == want.tobytes()
+    # the float64 norm itself (the float32 cast would hide most last-ulp differences)
+    norms = np.linalg.norm(v, axis=-1)
+    if dim <= 128:
+        got = np.sqrt([_pairwise_sum(row * row, dim) for row in v])
+        assert got.tobytes() == norms.tobytes()
+
+
+def test_frame_score_order_is_the_lexsort():
+    rng = np.random.default_rng(21)
+    frame = np.concatenate([np.sort(rng.integers(0, 200, 4000)), rng.integers(0, 200, 600)])
+    scores = (1.0 / (1.0 + np.exp(-rng.normal(0.0, 4.0, len(frame))))).astype(np.float32)
+    scores[::40] = scores[1::40]  # ties keep row order
+    scores[::97], scores[::89] = 0.0, 1.0
+    want = np.lexsort((-scores, frame))
+    assert np.array_equal(_frame_score_order(frame, scores), want)
+    scores[7] = np.nan  # not a packed key: the lexsort itself
+    assert np.array_equal(_frame_score_order(frame, scores), np.lexsort((-scores, frame)))
+    empty = np.zeros(0, np.int64)
+    assert len(_frame_score_order(empty, np.zeros(0, np.float32))) == 0

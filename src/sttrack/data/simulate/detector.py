@@ -342,10 +342,10 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     all_boxes[:, 6] = wrap_angle(all_boxes[:, 6])
     scores = _sigmoid(np.concatenate(out_logit)).astype(np.float32)
     in_range = np.hypot(all_boxes[:, 0], all_boxes[:, 1]) <= range_m
-    order = np.lexsort((-scores, frame))
+    order = _frame_score_order(frame, scores)
     order = order[in_range[order]]
-    feats = _unit(np.concatenate(out_feat)).astype(np.float32) if dim else np.zeros(
-        (len(frame), 0), np.float32)
+    feats = _unit32(np.concatenate(out_feat), order) if dim else np.zeros((len(order), 0),
+                                                                          np.float32)
     types = np.asarray([t.value for t in CLASS_TYPES], np.int8)[np.concatenate(out_cls)]
     return Detections(
         frame=frame[order],
@@ -354,10 +354,79 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
         scores=scores[order],
         speed=np.concatenate(out_speed)[order],
         accel=np.concatenate(out_accel)[order],
-        features=feats[order],
+        features=feats,
         object_ids=np.concatenate(out_ids).astype(object)[order],
         source=np.concatenate(out_src)[order],
     )
+
+
+def _frame_score_order(frame: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """``np.lexsort((-scores, frame))``: by frame, then by descending score, ties in row order.
+
+    One stable sort of a packed key (the frame in the high 32 bits, the complement of the score's
+    bits in the low ones: non-negative float32 scores order as their bit patterns); the lexsort
+    itself where a score is NaN or negative, or a frame outside [0, 2^32).
+    """
+    if (len(frame) == 0 or not (scores >= 0.0).all() or frame.min() < 0
+            or frame.max() >= 2**32):
+        return np.lexsort((-scores, frame))
+    bits = np.ascontiguousarray(scores, np.float32).view(np.uint32).astype(np.uint64)
+    key = (frame.astype(np.uint64) << np.uint64(32)) | (np.uint64(0xFFFFFFFF) - bits)
+    return np.argsort(key, kind="stable")
+
+
+@numba.njit(cache=True, inline="always")
+def _pairwise_sum(a: np.ndarray, n: int) -> float:
+    """The pairwise summation of numpy for ``a[:n]``, n <= 128 (eight accumulators, then the rest)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[0], a[1], a[2], a[3]
+    r4, r5, r6, r7 = a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@numba.njit(cache=True)
+def _unit32_kernel(v: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    dim = v.shape[1]
+    out = np.empty((len(rows), dim), np.float32)
+    sq = np.empty(dim)
+    for q in range(len(rows)):
+        r = rows[q]
+        for d in range(dim):
+            sq[d] = v[r, d] * v[r, d]
+        norm = math.sqrt(_pairwise_sum(sq, dim))
+        norm = norm if (norm >= 1e-9 or norm != norm) else 1e-9  # np.maximum
+        for d in range(dim):
+            out[q, d] = np.float32(v[r, d] / norm)
+    return out
+
+
+def _unit32(v: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``_unit(v).astype(np.float32)[rows]`` in one pass (numpy's norm: its pairwise sum).
+
+    For at most 128 columns (numpy sums longer rows in blocks); wider ``v`` take the numpy path.
+    """
+    if v.shape[1] > 128:
+        return _unit(v).astype(np.float32)[rows]
+    return _unit32_kernel(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(rows, np.int64))
 
 
 def _detected_rows(p: DetectorProfile, cls: np.ndarray, n: np.ndarray, box: np.ndarray,

@@ -47,6 +47,8 @@ _TABLE_M = 2.0  # spacing of the path tables of the leader search
 _SAMPLE_M = 10.0  # path samples of the leader search (every 10 m up to the look-ahead)
 _N_SAMPLES = 10
 _CELL_M = 17.0  # grid cell: half a cell >= the distance of a leader to the nearest sample
+_COS_GUARD = 1e-9  # cos(a) cos(b) + sin(a) sin(b) is within ~1e-15 of cos(a - b) (|a|, |b| < 100)
+_BOUND_GUARD_M = 1e-6  # covers the rounding of _beside_path's bound (~1e-11 m)
 _PED_JERK = 2.5
 _PED_TAU_S = 0.4
 
@@ -178,6 +180,32 @@ def _along_path(tab_x: np.ndarray, tab_y: np.ndarray, tab_h: np.ndarray, t0: int
 
 
 @numba.njit(cache=True, inline="always")
+def _beside_path(tab_x: np.ndarray, tab_y: np.ndarray, tab_c: np.ndarray, tab_s: np.ndarray,
+                 tab_dh: np.ndarray, t0: int, tn: int, sq: float, d0: float, dd: float,
+                 s_c: float, len_c: float, wx: float, wy: float, lat: float) -> bool:
+    """True where :func:`_along_path`'s lateral offset at ``sq`` certainly exceeds ``lat``.
+
+    Without trigonometry: the interpolated heading lies within ``tab_dh`` of its table point's,
+    so the offset along the point's unit normal is within ``tab_dh * |u|`` (``u`` the world point
+    from the centre line) of the exact one; ``_BOUND_GUARD_M`` covers the rounding (~1e-11 m).
+    False (not decided) beyond the table's end, where the lookup extrapolates.
+    """
+    u = sq / _TABLE_M
+    if u < 0.0:
+        u = 0.0
+    k = int(u)
+    if k >= tn - 1:
+        return False
+    f = u - k
+    q = t0 + k
+    ux = wx - (tab_x[q] + f * (tab_x[q + 1] - tab_x[q]))
+    uy = wy - (tab_y[q] + f * (tab_y[q + 1] - tab_y[q]))
+    d = d0 + dd * _smooth((sq - s_c) / len_c)[0]
+    off = -tab_s[q] * ux + tab_c[q] * uy - d
+    return abs(off) - (abs(ux) + abs(uy)) * tab_dh[q] - _BOUND_GUARD_M > lat
+
+
+@numba.njit(cache=True, inline="always")
 def _offset_along(dx_world: float, dy_world: float, cos_h: float, sin_h: float) -> tuple[float, float]:
     """A world-frame offset expressed along a heading: (ahead, to the left)."""
     return cos_h * dx_world + sin_h * dy_world, -sin_h * dx_world + cos_h * dy_world
@@ -229,15 +257,25 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
     gwy = np.empty(n)
     gbx = np.empty(n)
     gby = np.empty(n)
-    # the grid's buffers, grown when the vehicles spread over more cells (the visit stamps are
-    # unique per vehicle and step, so they never need clearing)
-    cell_start = np.zeros(1, np.int64)
-    fill = np.zeros(0, np.int64)
+    # the grid's buffers, grown when the vehicles spread over more cells: each cell's vehicles as
+    # a list (head, then nxt) in ascending order, the heads reset after each step at the
+    # occupied cells only; the visit stamps are unique per vehicle and step, so they never need
+    # clearing
+    head = np.full(0, -1, np.int64)
     cell_seen = np.zeros(0, np.int64)
     cell_of = np.empty(n, np.int64)
-    members = np.empty(n, np.int64)
+    nxt = np.empty(n, np.int64)
     cand = np.empty(n, np.int64)
+    cph = np.empty(n)
+    sph = np.empty(n)
     stamp_id = 0
+    # the table's unit headings and the heading change to the next point, for bounds only (a
+    # bound decides alone only where it is certain; the exact test runs otherwise)
+    tab_c = np.cos(tab_h)
+    tab_s = np.sin(tab_h)
+    tab_dh = np.zeros(len(tab_h))
+    for q in range(len(tab_h) - 1):
+        tab_dh[q] = abs(tab_h[q + 1] - tab_h[q])
     for t in range(steps):
         n_ped = 0
         for p in range(ped_xy.shape[1]):
@@ -266,27 +304,23 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
             # has not started, where the geometry does not depend on it)
             px[i], py[i], ph[i], gwx[i], gwy[i], gbx[i], gby[i] = _geometry(
                 pc_s, pc_x, pc_y, pc_h, pc_k, cur[i], s[i], d0[i], dd[i], s_c[i], len_c[i])
-        # a uniform grid of the vehicles (counting sort by cell)
+            cph[i] = math.cos(ph[i])
+            sph[i] = math.sin(ph[i])
+        # a uniform grid of the vehicles (a list per cell, in ascending vehicle order)
         gx0, gy0 = px.min() - 1.0, py.min() - 1.0
         nx = int((px.max() - gx0) / _CELL_M) + 1
         ny = int((py.max() - gy0) / _CELL_M) + 1
         n_cells = nx * ny
-        if n_cells + 1 > len(cell_start):
-            cell_start = np.zeros(n_cells + 1, np.int64)
-            fill = np.zeros(n_cells, np.int64)
+        if n_cells > len(head):
+            head = np.full(n_cells, -1, np.int64)
             cell_seen = np.zeros(n_cells, np.int64)
-        cell_start[:n_cells + 1] = 0
-        for k in range(n):
-            cell_of[k] = int((px[k] - gx0) / _CELL_M) * ny + int((py[k] - gy0) / _CELL_M)
-            cell_start[cell_of[k] + 1] += 1
-        for c in range(n_cells):
-            cell_start[c + 1] += cell_start[c]
-            fill[c] = cell_start[c]
-        for k in range(n):
-            members[fill[cell_of[k]]] = k
-            fill[cell_of[k]] += 1
+        for k in range(n - 1, -1, -1):
+            c = int((px[k] - gx0) / _CELL_M) * ny + int((py[k] - gy0) / _CELL_M)
+            cell_of[k] = c
+            nxt[k] = head[c]
+            head[c] = k
         for i in range(n):
-            ci, si = math.cos(ph[i]), math.sin(ph[i])
+            ci, si = cph[i], sph[i]
             hi_i = off_hi[i]
             if not started[i]:
                 # parked: pull out at go_step once no vehicle approaches in the target lane
@@ -362,9 +396,11 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                         if cell_seen[c] == stamp_id:
                             continue
                         cell_seen[c] = stamp_id
-                        for mm in range(cell_start[c], cell_start[c + 1]):
-                            cand[n_cand] = members[mm]
+                        mm = head[c]
+                        while mm >= 0:
+                            cand[n_cand] = mm
                             n_cand += 1
+                            mm = nxt[mm]
             for kk in range(n_cand):
                 j = cand[kk]
                 if j == i:
@@ -396,10 +432,15 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                         continue
                     # the path turns by at most k_max * dist before reaching j (the bound's
                     # cosine, cos(k_max dist + 1.4) <= cos(1.4) < 0.2, only when it can decide)
-                    if k_max * dist < 1.5:
+                    # (cos(ph_j - ph_i) from the unit headings first: ~1e-15 from the exact
+                    # cosine, so >= 0.2 + 1e-9 decides that the test fails)
+                    if k_max * dist < 1.5 and cph[j] * ci + sph[j] * si < 0.2 + _COS_GUARD:
                         cos_ij = math.cos(ph[j] - ph[i])
                         if cos_ij < 0.2 and cos_ij < math.cos(k_max * dist + 1.4):
                             continue
+                    if _beside_path(tab_x, tab_y, tab_c, tab_s, tab_dh, t0, tn, s[i] + dist,
+                                    d0[i], dd[i], s_c[i], len_c[i], px[j], py[j], lat):
+                        continue
                     ahead, dy, hq = _along_path(tab_x, tab_y, tab_h, t0, tn, s[i], d0[i], dd[i],
                                                 s_c[i], len_c[i], dist, px[j], py[j])
                     if abs(dy) > lat:
@@ -516,6 +557,8 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
             s[i] += vi * dt + 0.5 * a_new * dt * dt
             v[i] = v_new
             acc[i] = a_new
+        for k in range(n):
+            head[cell_of[k]] = -1
     return out
 
 

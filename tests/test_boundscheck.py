@@ -1,0 +1,58 @@
+"""The compiled kernels never index out of bounds (numba does not check bounds by default).
+
+numba reads and writes past an array's end without complaint unless ``NUMBA_BOUNDSCHECK=1``, so
+an off-by-one in a kernel (a loop to 5 over a box's 4 corners, a scratch view sliced too short)
+can leave the results intact on the inputs the tests use while reading or corrupting memory on
+others. This test runs the tracking and evaluation pipeline once in a subprocess compiled with
+bounds checking: the IoU kernels, the KF tracker (Kalman filter, sparse GIoU association,
+assignment), the STT tracker with the shipped checkpoint (the compiled feature kernels) and the
+evaluator (matching, CLEAR counts, identity metrics). Any out-of-bounds index raises
+``IndexError`` there. The mutation run (``make mutate``) finds such off-by-ones as mutants that
+every value-checking test lets through.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+WORKLOAD = r'''
+import numpy as np
+from numba import config
+assert config.BOUNDSCHECK, "NUMBA_BOUNDSCHECK is not on"
+from sttrack.geometry.iou import bev_giou, bev_iou, giou_3d, iou_3d
+from sttrack.metrics.evaluate import evaluate
+from sttrack.tracking.base import build_tracker, track_segment
+from sttrack.tracking.stt import STTTracker, packaged_checkpoint_path
+from tests.training.synthetic import labelled_segment
+
+rng = np.random.default_rng(0)
+a = np.column_stack([rng.normal(0, 2, (24, 3)), rng.uniform(0.3, 5, (24, 3)), rng.uniform(-4, 4, 24)])
+b = a[rng.permutation(24)] + rng.normal(0, 0.4, (24, 7)) * [1, 1, 1, 0, 0, 0, 1]
+b[:4] = a[:4]                                    # identical boxes
+b[4:8] = a[4:8] * [1, 1, 1, 0.5, 0.5, 0.5, 1]    # nested
+for f in (bev_iou, iou_3d, bev_giou, giou_3d):
+    assert np.isfinite(f(a, b)).all()
+seg = labelled_segment(frames=25, objects=12, seed=1, fp_per_frame=3.0, feature_dim=0)
+tracks = {}
+stt = STTTracker.build(checkpoint=packaged_checkpoint_path())
+for name, tracker in (("kf", build_tracker("kf")), ("stt", stt)):
+    tracks[name] = track_segment(tracker, seg)[0]
+    assert len(tracks[name]) > 0, name
+for name, t in tracks.items():
+    result = evaluate({seg.name: seg.labels}, {seg.name: t}, level=2)
+    assert result is not None
+print("bounds ok")
+'''
+
+
+def test_pipeline_runs_with_bounds_checking(tmp_path: Path) -> None:
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+           "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)])}
+    run = subprocess.run([sys.executable, "-c", WORKLOAD], env=env, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=540, check=False)
+    assert run.returncode == 0 and "bounds ok" in run.stdout, run.stderr[-3000:]

@@ -70,8 +70,10 @@ def _visibility(x: np.ndarray, y: np.ndarray, length: np.ndarray, width: np.ndar
             asum = 0.0
             vsum = 0.0
             nb = b_hi - b_lo + 1
+            # bb = b % bins, wrapped as it advances (one integer division per object, not per bin)
+            b0 = b_lo % bins
+            bb = b0
             for b in range(b_lo, b_hi + 1):
-                bb = b % bins
                 z = sensor_h + slope[bb] * r
                 if z < 0.0:
                     z = 0.0
@@ -85,14 +87,20 @@ def _visibility(x: np.ndarray, y: np.ndarray, length: np.ndarray, width: np.ndar
                 wsum += f * ang
                 vsum += ang
                 asum += 1.0
+                bb += 1
+                if bb == bins:
+                    bb = 0
             vis[t, i] = total / nb
             if total > 1e-9:
                 dtheta[t, i] = wsum / total - vsum / asum
             m = (h_t - sensor_h) / max(r_near, 0.5)
-            for b in range(b_lo, b_hi + 1):
-                bb = b % bins
+            bb = b0
+            for _ in range(nb):
                 if m > slope[bb]:
                     slope[bb] = m
+                bb += 1
+                if bb == bins:
+                    bb = 0
     return vis, dtheta, width_rad
 
 

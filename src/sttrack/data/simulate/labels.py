@@ -114,6 +114,16 @@ def _local_quadratic(xy: np.ndarray, valid: np.ndarray, dt: float, half_v: int,
     half = max(half_v, half_a)
     m = np.zeros((2, 11))  # per window: s0..s4, rx0..rx2, ry0..ry2
     cnt = np.zeros(2, np.int64)
+    # the tricube weight of every offset |j| in each window, and tau = j dt, computed once
+    weights = np.zeros((2, half + 1))
+    for k in range(2):
+        h = half_v if k == 0 else half_a
+        for aj in range(h + 1):
+            u = aj / (h + 1.0)
+            weights[k, aj] = (1.0 - u * u * u) ** 3
+    taus = np.empty(2 * half + 1)
+    for j in range(-half, half + 1):
+        taus[j + half] = j * dt
     for n in range(n_obj):
         for f in range(frames):
             if not valid[f, n]:
@@ -124,15 +134,14 @@ def _local_quadratic(xy: np.ndarray, valid: np.ndarray, dt: float, half_v: int,
                 g = f + j
                 if not valid[g, n]:
                     continue
-                tau = j * dt
+                tau = taus[j + half]
                 dx = xy[g, n, 0] - xy[f, n, 0]
                 dy = xy[g, n, 1] - xy[f, n, 1]
                 for k in range(2):
                     h = half_v if k == 0 else half_a
                     if abs(j) > h:
                         continue
-                    u = abs(j) / (h + 1.0)
-                    w = (1.0 - u * u * u) ** 3
+                    w = weights[k, abs(j)]
                     wt = w * tau
                     wt2 = wt * tau
                     m[k, 0] += w

@@ -1,10 +1,12 @@
-"""The detector's fused row passes give the bits of the numpy expressions they replace.
+"""The detector's fused passes give the bits of the numpy expressions they replace.
 
 ``detector._detected_rows`` computes the detected boxes, score logits, motion estimates and
 appearance noise levels of the detected rows with two numba passes around numpy's transcendental
-functions. The reference below is the numpy code it replaced, verbatim; both run on random rows
-with the edge cases of the real inputs (no points, fully hidden and fully visible objects, partial
-views at the clip limits, flips, static and exactly-threshold speeds, headings near +-pi).
+functions, reading the dense grids at the rows; ``_start_probs`` and ``_gait_phase`` compute the
+dense episode start probabilities and the gait phase. The references below are the numpy code they
+replaced, verbatim (commit 1812491); both run on random grids with the edge cases of the real
+inputs (no points, fully hidden and fully visible objects, partial views at the clip limits, flips,
+static and exactly-threshold speeds, headings near +-pi).
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ from sttrack.data.simulate.config import DetectorProfile
 from sttrack.data.simulate.detector import (
     _detected_rows,
     _frame_score_order,
+    _gait_phase,
     _pairwise_sum,
+    _start_probs,
     _unit,
     _unit32,
 )
@@ -28,9 +32,28 @@ def _rotate(h, lon, lat):
     return lon * c - lat * s, lon * s + lat * c
 
 
-def _numpy_rows(p, cls, n, box, vis, dtheta, cut, amp, phase, bias_lon, bias_lat, bias_head,
-                flipped, size_bias, white, score_latent, gt_speed, gt_accel, mo):
+def _numpy_rows(p, flat, a_idx, cls, n, box, dense, size_bias_obj, white):
     """The numpy expressions of ``detector.detect`` before the fused passes (commit 1812491)."""
+    frames, n_obj = dense["visibility"].shape
+    cls_obj = np.zeros(n_obj, np.int64)
+    cls_obj[a_idx] = cls
+
+    def at(d):
+        return d.reshape(frames * n_obj, *d.shape[2:])[flat]
+
+    # _partial_and_gait's dense fraction and amplitude, and the rows' gathers
+    frac = np.clip(np.asarray(p.partial_frac_sigma)[cls_obj][None, :] * dense["frac_latent"],
+                   -0.6, 0.6)
+    speed_dense = np.linalg.norm(dense["speed"], axis=2)
+    amp_dense = np.where(cls_obj == 1, p.gait_amplitude_m, 0.0)[None, :] * np.clip(
+        speed_dense / 0.5, 0.0, 1.0)
+    vis, dtheta = at(dense["visibility"]), at(dense["dtheta"])
+    cut = np.where(at(dense["partial"]), at(frac), 0.0)
+    amp, phase = at(amp_dense), at(dense["phase"])
+    bias_lon, bias_lat, bias_head = at(dense["bias_lon"]), at(dense["bias_lat"]), at(dense["bias_head"])
+    flipped, size_bias = at(dense["flipped"]), size_bias_obj[a_idx]
+    score_latent, gt_speed, gt_accel = at(dense["score_latent"]), at(dense["speed"]), at(dense["accel"])
+    mo = [at(mm) for mm in dense["motion"]]
 
     def per_class(values):
         return np.asarray(values, np.float64)[cls]
@@ -94,43 +117,57 @@ def _numpy_rows(p, cls, n, box, vis, dtheta, cut, amp, phase, bias_lon, bias_lat
     return boxes, score_logit, det_speed, det_accel, sig_f
 
 
-def _random_rows(rng: np.random.Generator, m: int, p: DetectorProfile) -> list:
-    cls = rng.integers(0, 3, m)
-    n = np.floor(rng.exponential(80.0, m)) * (rng.uniform(size=m) > 0.1)
-    box = np.empty((m, 7))
-    box[:, 0:2] = rng.uniform(-80.0, 80.0, (m, 2)) * rng.choice([1.0, 0.0], (m, 2), p=[0.97, 0.03])
-    box[:, 3] = rng.uniform(0.3, 18.0, m)
-    box[:, 4] = rng.uniform(0.3, 3.0, m)
-    box[:, 5] = rng.uniform(0.8, 4.0, m)
-    box[:, 2] = 0.5 * box[:, 5]
-    box[:, 6] = rng.choice([rng.uniform(-np.pi, np.pi), np.pi - 1e-9, -np.pi, 0.0], m,
-                           p=[0.9, 0.04, 0.03, 0.03])
-    box[:, 6] = np.where(rng.uniform(size=m) < 0.9, rng.uniform(-np.pi, np.pi, m), box[:, 6])
-    vis = np.clip(rng.uniform(-0.3, 1.3, m), 0.0, 1.0)
-    dtheta = rng.normal(0.0, 0.02, m) * (vis < 1.0)
-    cut = np.clip(rng.normal(0.0, 0.4, m), -0.6, 0.6) * (rng.uniform(size=m) < 0.3)
-    amp = np.where(cls == 1, 0.06, 0.0) * np.clip(rng.uniform(-0.5, 2.0, m), 0.0, 1.0)
-    phase = rng.uniform(0.0, 400.0, m)
-    normals = rng.standard_normal((5, m))
-    flipped = rng.uniform(size=m) < 0.1
-    size_bias = rng.normal(0.0, 0.05, (m, 3))
-    white = rng.standard_normal((m, 8)) * rng.choice([1.0, 40.0], (m, 1), p=[0.98, 0.02])
-    gt_speed = rng.normal(0.0, 6.0, (m, 2)) * rng.choice([1.0, 0.0, 1e-3], (m, 1), p=[0.6, 0.2, 0.2])
-    # exactly at the static threshold: |v| == static_speed_mps
-    at_threshold = rng.uniform(size=m) < 0.05
-    gt_speed[at_threshold] = [p.static_speed_mps, 0.0]
-    gt_accel = rng.normal(0.0, 2.0, (m, 2))
-    mo = [rng.standard_normal(m) for _ in range(4)]
-    return [cls, n, box, vis, dtheta, cut, amp, phase, normals[0], normals[1], normals[2], flipped,
-            size_bias, white, normals[3], gt_speed, gt_accel, mo]
+def _random_grid(rng: np.random.Generator, frames: int, n_obj: int, p: DetectorProfile) -> list:
+    """Dense grids and a set of detected rows (with the edge cases of the real inputs)."""
+    cls_obj = rng.integers(0, 3, n_obj)
+    shape = (frames, n_obj)
+    points = (np.floor(rng.exponential(80.0, shape)) * (rng.uniform(size=shape) > 0.1)).astype(
+        np.int32)
+    vis = np.clip(rng.uniform(-0.3, 1.3, shape), 0.0, 1.0)
+    speed = rng.normal(0.0, 6.0, (*shape, 2)) * rng.choice([1.0, 0.0, 1e-3, 0.05], (*shape, 1),
+                                                           p=[0.6, 0.15, 0.1, 0.15])
+    speed[rng.uniform(size=shape) < 0.05] = [p.static_speed_mps, 0.0]  # |v| == the threshold
+    dense = {
+        "visibility": vis,
+        "dtheta": rng.normal(0.0, 0.02, shape) * (vis < 1.0),
+        "partial": rng.uniform(size=shape) < 0.3,
+        "frac_latent": rng.standard_normal(shape) * rng.choice([1.0, 10.0], shape, p=[0.9, 0.1]),
+        "phase": rng.uniform(0.0, 400.0, shape),
+        "speed": speed,
+        "accel": rng.normal(0.0, 2.0, (*shape, 2)),
+        "bias_lon": rng.standard_normal(shape),
+        "bias_lat": rng.standard_normal(shape),
+        "bias_head": rng.standard_normal(shape),
+        "flipped": rng.uniform(size=shape) < 0.1,
+        "score_latent": rng.standard_normal(shape),
+        "motion": [rng.standard_normal(shape) for _ in range(4)],
+    }
+    boxes = np.empty((*shape, 7))
+    boxes[..., 0:2] = rng.uniform(-80.0, 80.0, (*shape, 2)) * rng.choice([1.0, 0.0], (*shape, 2),
+                                                                         p=[0.97, 0.03])
+    boxes[..., 3] = rng.uniform(0.3, 18.0, n_obj)
+    boxes[..., 4] = rng.uniform(0.3, 3.0, n_obj)
+    boxes[..., 5] = rng.uniform(0.8, 4.0, n_obj)
+    boxes[..., 2] = 0.5 * boxes[..., 5]
+    boxes[..., 6] = np.where(rng.uniform(size=shape) < 0.9, rng.uniform(-np.pi, np.pi, shape),
+                             rng.choice([np.pi - 1e-9, -np.pi, 0.0], shape))
+    t_idx, a_idx = np.nonzero(rng.uniform(size=shape) < 0.6)
+    flat = t_idx * n_obj + a_idx
+    cls = cls_obj[a_idx]
+    n = points[t_idx, a_idx].astype(np.float64)
+    box = boxes.reshape(-1, 7)[flat]
+    size_bias = rng.normal(0.0, 0.05, (n_obj, 3))
+    white = rng.standard_normal((len(flat), 8)) * rng.choice([1.0, 40.0], (len(flat), 1),
+                                                             p=[0.98, 0.02])
+    return [flat, a_idx, cls, n, box, dense, size_bias, white], points, cls_obj
 
 
 @pytest.mark.parametrize("profile", ["strong", "weak"])
-@pytest.mark.parametrize("m", [0, 1, 7, 5000])
-def test_detected_rows_are_the_numpy_expressions_bit_for_bit(profile, m):
+@pytest.mark.parametrize(("frames", "n_obj"), [(1, 1), (3, 4), (60, 140)])
+def test_detected_rows_are_the_numpy_expressions_bit_for_bit(profile, frames, n_obj):
     p = DetectorProfile.named(profile)
-    rng = np.random.default_rng(m + (0 if profile == "strong" else 1))
-    args = _random_rows(rng, m, p)
+    rng = np.random.default_rng(frames * n_obj + (0 if profile == "strong" else 1))
+    args, _, _ = _random_grid(rng, frames, n_obj, p)
     got = _detected_rows(p, *args)
     want = _numpy_rows(p, *args)
     for name, a, b in zip(("boxes", "score_logit", "speed", "accel", "sig_f"), got, want,
@@ -141,16 +178,45 @@ def test_detected_rows_are_the_numpy_expressions_bit_for_bit(profile, m):
 
 
 def test_detected_rows_inputs_cover_the_edge_cases():
-    """The random rows reach the branches that differ: clips at 0, static rows, flips, zero points."""
+    """The random rows reach the branches that differ: clips, static rows, flips, zero points."""
     p = DetectorProfile.named("strong")
-    args = _random_rows(np.random.default_rng(5000), 5000, p)
-    cls, n, box, vis, _, cut, amp, *_ = args
-    gt_speed = args[15]
-    speed = np.linalg.norm(gt_speed, axis=1)
+    args, _, cls_obj = _random_grid(np.random.default_rng(8400), 60, 140, p)
+    flat, _, cls, n, box, dense, _, _ = args
+    speed = np.linalg.norm(dense["speed"].reshape(-1, 2)[flat], axis=1)
+    frac = np.asarray(p.partial_frac_sigma)[cls] * dense["frac_latent"].reshape(-1)[flat]
+    vis = dense["visibility"].reshape(-1)[flat]
     assert (n == 0).any() and (vis == 0).any() and (vis == 1).any()
-    assert (np.abs(cut) == 0.6).any() and (cut == 0).any() and (amp > 0).any()
+    assert (np.abs(frac) > 0.6).any() and dense["partial"].reshape(-1)[flat].any()
     assert (speed == p.static_speed_mps).any() and (speed < p.static_speed_mps).any()
-    assert args[11].any() and (box[:, 0] == 0).any()
+    assert ((speed > 0) & (speed < 0.5) & (cls == 1)).any()  # the gait amplitude's ramp
+    assert dense["flipped"].reshape(-1)[flat].any() and (box[:, 0] == 0).any()
+
+
+@pytest.mark.parametrize("profile", ["strong", "weak"])
+def test_start_probs_and_gait_phase_are_the_numpy_expressions(profile):
+    p = DetectorProfile.named(profile)
+    args, points, cls_obj = _random_grid(np.random.default_rng(77), 60, 140, p)
+    dense = args[5]
+    vis = dense["visibility"]
+    n_dense = points.astype(np.float64)
+    flip_want = np.clip(np.asarray(p.flip_start_prob)[cls_obj][None, :]
+                        * (1.0 + p.flip_points_ref / (n_dense + 1.0)), 0.0, 0.5)
+    partial_want = np.clip(np.asarray(p.partial_start_prob)[cls_obj][None, :] * (
+        1.0 + p.partial_points_ref / (n_dense + 1.0) + 3.0 * (1.0 - vis)), 0.0, 0.5)
+    flip, partial = _start_probs(points, vis, cls_obj.astype(np.int64),
+                                 np.asarray(p.flip_start_prob, np.float64), p.flip_points_ref,
+                                 np.asarray(p.partial_start_prob, np.float64),
+                                 p.partial_points_ref)
+    assert flip.tobytes() == flip_want.tobytes()
+    assert partial.tobytes() == partial_want.tobytes()
+    assert (partial_want == 0.5).any() and (flip_want < 0.5).any()
+    speed = dense["speed"]
+    phase0 = np.random.default_rng(3).uniform(0.0, 4.0 * np.pi, speed.shape[1])
+    hz = np.minimum(p.gait_hz_per_mps * np.linalg.norm(speed, axis=2), 2.2)
+    phase_want = phase0[None, :] + np.cumsum(2.0 * np.pi * hz * 0.1, axis=0)
+    phase = _gait_phase(speed, phase0, p.gait_hz_per_mps, 0.1)
+    assert phase.tobytes() == phase_want.tobytes()
+    assert (hz == 2.2).any() and (hz < 2.2).any()
 
 
 @pytest.mark.parametrize("dim", [1, 3, 7, 8, 9, 16, 17, 31, 128, 129])

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -244,16 +245,18 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
     bias_lon, bias_lat, bias_head = (ar1(rng, shape, p.bias_corr_frames) for _ in range(3))
     score_latent = ar1(rng, shape, 5.0)
     motion = [ar1(rng, shape, p.motion_corr_frames) for _ in range(4)]
-    n_dense = grid.points.astype(np.float64)
-    flip_start = np.clip(np.asarray(p.flip_start_prob)[cls_obj][None, :]
-                         * (1.0 + p.flip_points_ref / (n_dense + 1.0)), 0.0, 0.5)
+    flip_start, partial_start = _start_probs(
+        np.ascontiguousarray(grid.points), np.ascontiguousarray(grid.visibility, np.float64),
+        np.ascontiguousarray(cls_obj, np.int64), np.asarray(p.flip_start_prob, np.float64),
+        float(p.flip_points_ref), np.asarray(p.partial_start_prob, np.float64),
+        float(p.partial_points_ref))
     flipped_dense = episodes(rng, flip_start, p.flip_mean_frames)
     size_bias = rng.standard_normal((n_obj, 3)) * np.asarray(p.size_bias_sigma_frac)[cls_obj][:, None]
     latent_app = _unit(0.45 * proto[cls_obj] + 0.89 * _unit(rng.standard_normal((n_obj, dim))))
     split_ok_obj = (cls_obj == 0) & (grid.boxes[0, :, 3] > p.split_min_length_m)
     split_dense = episodes(rng, np.broadcast_to(np.where(split_ok_obj, p.split_start_prob, 0.0),
                                                 shape), p.split_mean_frames)
-    partial_dense, partial_frac, gait_amp, gait_phase = _partial_and_gait(rng, grid, p, dt_s)
+    partial_dense, frac_latent, gait_phase = _partial_and_gait(rng, grid, p, dt_s, partial_start)
 
     t_idx, a_idx, cls, n = t_idx[hit], a_idx[hit], cls[hit], n[hit]
     flat = t_idx * n_obj + a_idx  # rows of the dense grid, gathered flat (the same values)
@@ -262,13 +265,14 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
         return dense.reshape(frames * n_obj, *dense.shape[2:])[flat]
 
     m = len(t_idx)
-    box = at(grid.boxes)
     white = rng.standard_normal((m, 8))
+    dense = {"visibility": grid.visibility, "dtheta": grid.dtheta, "partial": partial_dense,
+             "frac_latent": frac_latent, "phase": gait_phase, "speed": grid.speed,
+             "accel": grid.accel, "bias_lon": bias_lon, "bias_lat": bias_lat,
+             "bias_head": bias_head, "flipped": flipped_dense, "score_latent": score_latent,
+             "motion": motion}
     boxes, score_logit, det_speed, det_accel, sig_f = _detected_rows(
-        p, cls, n, box, at(grid.visibility), at(grid.dtheta),
-        np.where(at(partial_dense), at(partial_frac), 0.0), at(gait_amp), at(gait_phase),
-        at(bias_lon), at(bias_lat), at(bias_head), at(flipped_dense), size_bias[a_idx], white,
-        at(score_latent), at(grid.speed), at(grid.accel), [at(mm) for mm in motion])
+        p, flat, a_idx, cls, n, at(grid.boxes), dense, size_bias, white)
 
     # --- types (cyclists confused with pedestrians)
     det_cls = cls.copy()
@@ -429,62 +433,63 @@ def _unit32(v: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return _unit32_kernel(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(rows, np.int64))
 
 
-def _detected_rows(p: DetectorProfile, cls: np.ndarray, n: np.ndarray, box: np.ndarray,
-                   vis: np.ndarray, dtheta: np.ndarray, cut: np.ndarray, amp: np.ndarray,
-                   phase: np.ndarray, bias_lon: np.ndarray, bias_lat: np.ndarray,
-                   bias_head: np.ndarray, flipped: np.ndarray, size_bias: np.ndarray,
-                   white: np.ndarray, score_latent: np.ndarray, gt_speed: np.ndarray,
-                   gt_accel: np.ndarray, motion: list[np.ndarray]
+def _detected_rows(p: DetectorProfile, flat: np.ndarray, a_idx: np.ndarray, cls: np.ndarray,
+                   n: np.ndarray, box: np.ndarray, dense: dict[str, Any], size_bias: np.ndarray,
+                   white: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Box, score and motion of the detected rows: box errors, IoU score, motion errors.
 
     The transcendental functions run in numpy (their bits are numpy's), the arithmetic around
-    them in two numba passes that apply numpy's operations in numpy's order (pinned to the numpy
-    expressions by ``tests/data/simulate/test_detector_rows.py``).
+    them in two numba passes that read the dense grids at the rows themselves and apply numpy's
+    operations in numpy's order (pinned to the numpy expressions by
+    ``tests/data/simulate/test_detector_rows.py``).
 
     Args:
         p: noise levels.
+        flat: (R,) rows' flat indices into the (T, A) grid.
+        a_idx: (R,) object index of each row.
         cls: (R,) class index.
         n: (R,) lidar points (float).
         box: (R, 7) true boxes.
-        vis: (R,) visible fraction.
-        dtheta: (R,) azimuth offset of the visible part.
-        cut: (R,) signed length fraction of a partial view (0 outside one).
-        amp: (R,) gait amplitude.
-        phase: (R,) gait phase.
-        bias_lon: (R,) AR(1) longitudinal centre bias.
-        bias_lat: (R,) AR(1) lateral centre bias.
-        bias_head: (R,) AR(1) heading bias.
-        flipped: (R,) bool: in a 180-degree flip episode.
-        size_bias: (R, 3) per-object size bias.
+        dense: the (T, A) grids: ``visibility``, ``dtheta`` (azimuth offset of the visible part),
+            ``partial`` (bool episodes), ``frac_latent`` (unit AR(1) of the cut fraction),
+            ``phase`` (gait phase), ``bias_lon``, ``bias_lat``, ``bias_head`` (AR(1) biases),
+            ``flipped`` (bool episodes), ``score_latent``, ``motion`` (four AR(1) latents), and
+            the (T, A, 2) ``speed`` and ``accel`` of the truth.
+        size_bias: (A, 3) per-object size bias.
         white: (R, 8) white normals.
-        score_latent: (R,) AR(1) score latent.
-        gt_speed: (R, 2) true velocity.
-        gt_accel: (R, 2) true acceleration.
-        motion: four (R,) AR(1) motion latents.
 
     Returns:
         (R, 7) detected boxes, (R,) score logits, (R, 2) speed and acceleration estimates and
         (R,) appearance noise levels.
     """
+    def flat_of(name: str, dtype: type = np.float64) -> np.ndarray:
+        a = dense[name]
+        return np.ascontiguousarray(a, dtype).reshape(a.shape[0] * a.shape[1], *a.shape[2:])
+
+    flat = np.ascontiguousarray(flat, np.int64)
     x, y, heading = box[:, 0], box[:, 1], box[:, 6]
     r = np.hypot(x, y)
     theta = np.arctan2(y, x)
     ch, sh = np.cos(heading), np.sin(heading)
     rel = heading - theta
+    phase = flat_of("phase")[flat]
     trig = np.stack([ch, sh, np.cos(theta), np.sin(theta), np.cos(rel), np.sin(rel),
                      np.sin(phase), np.sin(0.5 * phase)])
     tables = np.stack([np.asarray(v, np.float64) for v in (
         p.longitudinal_factor, p.center_bias_sigma_m, p.center_white_sigma_m,
         p.size_white_sigma_frac, p.heading_bias_sigma_rad, p.heading_white_sigma_rad,
-        p.score_bias)])
+        p.score_bias, p.partial_frac_sigma)])
+    cls = np.ascontiguousarray(cls, np.int64)
+    box = np.ascontiguousarray(box)
+    speed, vis = flat_of("speed"), flat_of("visibility")
     out, g, h_err = _box_errors(
-        np.ascontiguousarray(cls, np.int64), n, np.ascontiguousarray(box), r, trig, vis, dtheta,
-        np.ascontiguousarray(cut, np.float64), amp, np.ascontiguousarray(bias_lon),
-        np.ascontiguousarray(bias_lat), np.ascontiguousarray(bias_head),
-        np.ascontiguousarray(flipped, np.bool_), np.ascontiguousarray(size_bias), white, tables,
-        p.error_range_scale_m, p.error_points_ref, p.occlusion_bias_frac,
-        p.occlusion_lateral_gain, p.occlusion_shrink_frac)
+        flat, np.ascontiguousarray(a_idx, np.int64), cls, n, box, r, trig, vis, flat_of("dtheta"),
+        flat_of("partial", np.bool_), flat_of("frac_latent"), speed, flat_of("bias_lon"),
+        flat_of("bias_lat"), flat_of("bias_head"), flat_of("flipped", np.bool_),
+        np.ascontiguousarray(size_bias, np.float64), white, tables, p.error_range_scale_m,
+        p.error_points_ref, p.occlusion_bias_frac, p.occlusion_lateral_gain,
+        p.occlusion_shrink_frac, p.gait_amplitude_m)
     out[:, 6] = wrap_angle(out[:, 6])
     h_wrap = wrap_angle(2.0 * h_err)
     log_n = np.log1p(n)
@@ -493,11 +498,47 @@ def _detected_rows(p: DetectorProfile, cls: np.ndarray, n: np.ndarray, box: np.n
                        p.velocity_sigma_moving_mps, p.velocity_sigma_per_speed,
                        p.accel_sigma_static_mps2, p.accel_sigma_moving_mps2, p.accel_gain,
                        p.feature_sigma, p.feature_occlusion_sigma, p.feature_range_sigma])
+    mo = [np.ascontiguousarray(mm, np.float64).reshape(-1) for mm in dense["motion"]]
     score_logit, det_speed, det_accel, sig_f = _score_and_motion(
-        np.ascontiguousarray(cls, np.int64), np.ascontiguousarray(box), out, g, h_wrap, log_n, r,
-        trig, vis, np.ascontiguousarray(score_latent), white, np.ascontiguousarray(gt_speed),
-        np.ascontiguousarray(gt_accel), np.stack(motion), tables, consts)
+        flat, cls, box, out, g, h_wrap, log_n, r, trig, vis, flat_of("score_latent"), white,
+        speed, flat_of("accel"), mo[0], mo[1], mo[2], mo[3], tables, consts)
     return out, score_logit, det_speed, det_accel, sig_f
+
+
+@numba.njit(cache=True)
+def _start_probs(points: np.ndarray, vis: np.ndarray, cls: np.ndarray, flip_prob: np.ndarray,
+                 flip_ref: float, partial_prob: np.ndarray, partial_ref: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(T, A) start probabilities of flip and partial-view episodes, clipped to [0, 0.5]."""
+    frames, n_obj = points.shape
+    flip = np.empty((frames, n_obj))
+    partial = np.empty((frames, n_obj))
+    for t in range(frames):
+        for a in range(n_obj):
+            c = cls[a]
+            nd = float(points[t, a])
+            flip[t, a] = _np_clip(flip_prob[c] * (1.0 + flip_ref / (nd + 1.0)), 0.0, 0.5)
+            partial[t, a] = _np_clip(
+                partial_prob[c] * (1.0 + partial_ref / (nd + 1.0) + 3.0 * (1.0 - vis[t, a])),
+                0.0, 0.5)
+    return flip, partial
+
+
+@numba.njit(cache=True)
+def _gait_phase(speed: np.ndarray, phase0: np.ndarray, hz_per_mps: float, dt: float
+                ) -> np.ndarray:
+    """(T, A) gait phase: ``phase0`` plus the running sum of ``2 pi min(k |v|, 2.2) dt``."""
+    frames, n_obj = speed.shape[0], speed.shape[1]
+    out = np.empty((frames, n_obj))
+    for a in range(n_obj):
+        acc = 0.0
+        for t in range(frames):
+            vx, vy = speed[t, a, 0], speed[t, a, 1]
+            hz = _np_min(hz_per_mps * math.sqrt(vx * vx + vy * vy), 2.2)
+            inc = 2.0 * math.pi * hz * dt
+            acc = inc if t == 0 else acc + inc
+            out[t, a] = phase0[a] + acc
+    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -512,66 +553,88 @@ def _np_min(a: float, b: float) -> float:
     return a if (a <= b or a != a) else b
 
 
+@numba.njit(cache=True, inline="always")
+def _np_clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of a float (numpy's clip loop: ``min(max(x, lo), hi)``, NaN-propagating)."""
+    y = x if (x > lo or x != x) else lo
+    return y if (y < hi or y != y) else hi
+
+
 @numba.njit(cache=True)
-def _box_errors(cls: np.ndarray, n: np.ndarray, box: np.ndarray, r: np.ndarray, trig: np.ndarray,
-                vis: np.ndarray, dtheta: np.ndarray, cut: np.ndarray, amp: np.ndarray,
-                bias_lon: np.ndarray, bias_lat: np.ndarray, bias_head: np.ndarray,
-                flipped: np.ndarray, size_bias: np.ndarray, white: np.ndarray,
-                tables: np.ndarray, range_scale: float, points_ref: float, bias_frac: float,
-                lateral_gain: float, shrink_frac: float
+def _box_errors(flat: np.ndarray, a_idx: np.ndarray, cls: np.ndarray, n: np.ndarray,
+                box: np.ndarray, r: np.ndarray, trig: np.ndarray, vis: np.ndarray,
+                dtheta: np.ndarray, partial: np.ndarray, frac_latent: np.ndarray,
+                speed: np.ndarray, bias_lon: np.ndarray, bias_lat: np.ndarray,
+                bias_head: np.ndarray, flipped: np.ndarray, size_bias: np.ndarray,
+                white: np.ndarray, tables: np.ndarray, range_scale: float, points_ref: float,
+                bias_frac: float, lateral_gain: float, shrink_frac: float, gait_amp: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The detected boxes (heading not yet wrapped), the error scale ``g`` and the heading error."""
+    """The detected boxes (heading not yet wrapped), the error scale ``g`` and the heading error.
+
+    The dense inputs are flat (T * A) grids read at ``flat``.
+    """
     rows = len(n)
     out = np.empty((rows, 7))
     g_out = np.empty(rows)
     h_out = np.empty(rows)
     for q in range(rows):
         c = cls[q]
+        fq = flat[q]
+        aq = a_idx[q]
         x, y = box[q, 0], box[q, 1]
         length, width, height, heading = box[q, 3], box[q, 4], box[q, 5], box[q, 6]
         ch, sh, ct, st = trig[0, q], trig[1, q], trig[2, q], trig[3, q]
-        occ = 1.0 - vis[q]
+        occ = 1.0 - vis[fq]
         g = (1.0 + r[q] / range_scale) * (1.0 + math.sqrt(points_ref / (n[q] + 1.0)))
         sb, sw = tables[1, c], tables[2, c]
-        e_lon = g * tables[0, c] * (sb * bias_lon[q] + sw * white[q, 0])
-        e_lat = g * (sb * bias_lat[q] + sw * white[q, 1])
+        e_lon = g * tables[0, c] * (sb * bias_lon[fq] + sw * white[q, 0])
+        e_lat = g * (sb * bias_lat[fq] + sw * white[q, 1])
         ex = e_lon * ch - e_lat * sh
         ey = e_lon * sh + e_lat * ch
         extent = 0.5 * (abs(length * trig[4, q]) + abs(width * trig[5, q]))
         toward = bias_frac * occ * extent
-        side = lateral_gain * r[q] * dtheta[q]
-        cut_q = cut[q]
-        shift = 0.5 * cut_q * length + amp[q] * trig[6, q]
-        lat = 0.5 * amp[q] * trig[7, q]
+        side = lateral_gain * r[q] * dtheta[fq]
+        # partial view: the box covers the seen part (length shrunk by |f|), centred toward its
+        # end; gait: a walking pedestrian's centre oscillates (amplitude grows to 0.5 m/s)
+        cut_q = _np_clip(tables[7, c] * frac_latent[fq], -0.6, 0.6) if partial[fq] else 0.0
+        vx, vy = speed[fq, 0], speed[fq, 1]
+        amp = (gait_amp if c == 1 else 0.0) * _np_clip(math.sqrt(vx * vx + vy * vy) / 0.5, 0.0,
+                                                       1.0)
+        shift = 0.5 * cut_q * length + amp * trig[6, q]
+        lat = 0.5 * amp * trig[7, q]
         gx = shift * ch - lat * sh
         gy = shift * sh + lat * ch
         out[q, 0] = x + ex + gx - toward * ct - side * st
         out[q, 1] = y + ey + gy - toward * st + side * ct
         swf = tables[3, c]
-        f0 = 1.0 + size_bias[q, 0] + white[q, 2] * swf
-        f1 = 1.0 + size_bias[q, 1] + white[q, 3] * swf
-        f2 = 1.0 + size_bias[q, 2] + white[q, 4] * swf
+        f0 = 1.0 + size_bias[aq, 0] + white[q, 2] * swf
+        f1 = 1.0 + size_bias[aq, 1] + white[q, 3] * swf
+        f2 = 1.0 + size_bias[aq, 2] + white[q, 4] * swf
         shrink = shrink_frac * occ
         det_h = _np_max(height * f2 * (1.0 - 0.3 * shrink), 0.1 * height)
         out[q, 2] = 0.5 * det_h + 0.03 * g * white[q, 5]
         out[q, 3] = _np_max(length * f0 * (1.0 - shrink) * (1.0 - abs(cut_q)), 0.1 * length)
         out[q, 4] = _np_max(width * f1 * (1.0 - shrink), 0.1 * width)
         out[q, 5] = det_h
-        h_err = g * (tables[4, c] * bias_head[q] + tables[5, c] * white[q, 6])
-        out[q, 6] = heading + h_err + math.pi * (1.0 if flipped[q] else 0.0)
+        h_err = g * (tables[4, c] * bias_head[fq] + tables[5, c] * white[q, 6])
+        out[q, 6] = heading + h_err + math.pi * (1.0 if flipped[fq] else 0.0)
         g_out[q] = g
         h_out[q] = h_err
     return out, g_out, h_out
 
 
 @numba.njit(cache=True)
-def _score_and_motion(cls: np.ndarray, box: np.ndarray, det: np.ndarray, g: np.ndarray,
-                      h_wrap: np.ndarray, log_n: np.ndarray, r: np.ndarray, trig: np.ndarray,
-                      vis: np.ndarray, score_latent: np.ndarray, white: np.ndarray,
-                      gt_speed: np.ndarray, gt_accel: np.ndarray, motion: np.ndarray,
+def _score_and_motion(flat: np.ndarray, cls: np.ndarray, box: np.ndarray, det: np.ndarray,
+                      g: np.ndarray, h_wrap: np.ndarray, log_n: np.ndarray, r: np.ndarray,
+                      trig: np.ndarray, vis: np.ndarray, score_latent: np.ndarray,
+                      white: np.ndarray, gt_speed: np.ndarray, gt_accel: np.ndarray,
+                      mo0: np.ndarray, mo1: np.ndarray, mo2: np.ndarray, mo3: np.ndarray,
                       tables: np.ndarray, consts: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Score logits (IoU against the true box), motion estimates and appearance noise levels."""
+    """Score logits (IoU against the true box), motion estimates and appearance noise levels.
+
+    The dense inputs are flat (T * A) grids read at ``flat``.
+    """
     rows = len(g)
     logit = np.empty(rows)
     speed_out = np.empty((rows, 2))
@@ -579,6 +642,7 @@ def _score_and_motion(cls: np.ndarray, box: np.ndarray, det: np.ndarray, g: np.n
     sig_f = np.empty(rows)
     iou_gain, points_gain, log_1000, score_sigma = consts[0], consts[1], consts[2], consts[3]
     for q in range(rows):
+        fq = flat[q]
         x, y = box[q, 0], box[q, 1]
         length, width, height = box[q, 3], box[q, 4], box[q, 5]
         det_z, det_l, det_w, det_h = det[q, 2], det[q, 3], det[q, 4], det[q, 5]
@@ -596,8 +660,8 @@ def _score_and_motion(cls: np.ndarray, box: np.ndarray, det: np.ndarray, g: np.n
         inter = o_l * o_w * o_h * _np_min(_np_max(1.0 - 1.2 * h_mod, 0.0), 1.0)
         iou = inter / _np_max(length * width * height + det_l * det_w * det_h - inter, 1e-9)
         logit[q] = (tables[6, cls[q]] + iou_gain * (iou - 0.7) + points_gain * log_n[q] / log_1000
-                    + score_sigma * (0.6 * score_latent[q] + 0.8 * white[q, 7]))
-        vx, vy = gt_speed[q, 0], gt_speed[q, 1]
+                    + score_sigma * (0.6 * score_latent[fq] + 0.8 * white[q, 7]))
+        vx, vy = gt_speed[fq, 0], gt_speed[fq, 1]
         speed = math.sqrt(vx * vx + vy * vy)
         range_factor = 1.0 + r[q] / 100.0
         if speed < consts[4]:
@@ -606,44 +670,38 @@ def _score_and_motion(cls: np.ndarray, box: np.ndarray, det: np.ndarray, g: np.n
         else:
             sig_v = (consts[6] + consts[7] * speed) * range_factor
             sig_a = (consts[9] * (1.0 + 0.03 * speed)) * range_factor
-        lon, lat = sig_v * motion[0, q], 0.7 * sig_v * motion[1, q]
+        lon, lat = sig_v * mo0[fq], 0.7 * sig_v * mo1[fq]
         speed_out[q, 0] = vx + (lon * ch - lat * sh)
         speed_out[q, 1] = vy + (lon * sh + lat * ch)
-        lon, lat = sig_a * motion[2, q], 0.7 * sig_a * motion[3, q]
-        accel_out[q, 0] = consts[10] * gt_accel[q, 0] + (lon * ch - lat * sh)
-        accel_out[q, 1] = consts[10] * gt_accel[q, 1] + (lon * sh + lat * ch)
-        sig_f[q] = consts[11] + consts[12] * (1.0 - vis[q]) + consts[13] * r[q] / 75.0
+        lon, lat = sig_a * mo2[fq], 0.7 * sig_a * mo3[fq]
+        accel_out[q, 0] = consts[10] * gt_accel[fq, 0] + (lon * ch - lat * sh)
+        accel_out[q, 1] = consts[10] * gt_accel[fq, 1] + (lon * sh + lat * ch)
+        sig_f[q] = consts[11] + consts[12] * (1.0 - vis[fq]) + consts[13] * r[q] / 75.0
     return logit, speed_out, accel_out, sig_f
 
 
 def _partial_and_gait(rng: np.random.Generator, grid: ObjectGrid, p: DetectorProfile,
-                      dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Dense (T, A) partial-view episodes, their signed length fractions, gait amplitude and phase.
+                      dt_s: float, start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dense (T, A) partial-view episodes, the unit AR(1) of their length fractions, gait phase.
 
-    The gait offsets ``amp sin(phase)`` along and ``amp / 2 sin(phase / 2)`` across the heading
-    are taken at the detected rows only.
+    The fraction and the gait amplitude are taken at the detected rows only
+    (:func:`_detected_rows`).
 
-    Episodes start with ``partial_start_prob * (1 + partial_points_ref / (n + 1) + 3 occlusion)``
-    per frame; the signed fraction of the length cut away is ``partial_frac_sigma`` times a slowly
-    varying unit AR(1) (tau = 30 frames: the centre jumps when an episode starts, then drifts),
-    clipped to +-0.6. Gait: a walking pedestrian's centre moves by ``A sin(phase)`` along its
-    heading and ``A/2 sin(phase/2)`` across it, the phase advancing at ``gait_hz_per_mps * speed``
-    Hz (capped at 2.2 Hz) from a random start.
+    Episodes start with ``start`` = ``partial_start_prob * (1 + partial_points_ref / (n + 1) + 3
+    occlusion)`` per frame (:func:`_start_probs`); the signed fraction of the length cut away is
+    ``partial_frac_sigma`` times a slowly varying unit AR(1) (tau = 30 frames: the centre jumps
+    when an episode starts, then drifts), clipped to +-0.6. Gait: a walking pedestrian's centre
+    moves by ``A sin(phase)`` along its heading and ``A/2 sin(phase/2)`` across it, the phase
+    advancing at ``gait_hz_per_mps * speed`` Hz (capped at 2.2 Hz) from a random start, ``A`` the
+    gait amplitude times ``min(speed / 0.5, 1)``.
     """
     frames, n_obj = grid.labelled.shape
-    cls_obj = grid.cls
-    n_dense = grid.points.astype(np.float64)
-    start = np.asarray(p.partial_start_prob)[cls_obj][None, :] * (
-        1.0 + p.partial_points_ref / (n_dense + 1.0) + 3.0 * (1.0 - grid.visibility))
-    partial = episodes(rng, np.clip(start, 0.0, 0.5), p.partial_mean_frames)
-    frac = np.clip(np.asarray(p.partial_frac_sigma)[cls_obj][None, :]
-                   * ar1(rng, (frames, n_obj), 30.0), -0.6, 0.6)
-    speed = np.linalg.norm(grid.speed, axis=2)
-    hz = np.minimum(p.gait_hz_per_mps * speed, 2.2)
+    partial = episodes(rng, start, p.partial_mean_frames)
+    frac_latent = ar1(rng, (frames, n_obj), 30.0)
     phase0 = np.asarray(rng.uniform(0.0, 4.0 * np.pi, n_obj))
-    phase = phase0[None, :] + np.cumsum(2.0 * np.pi * hz * dt_s, axis=0)
-    amp = np.where(cls_obj == 1, p.gait_amplitude_m, 0.0)[None, :] * np.clip(speed / 0.5, 0.0, 1.0)
-    return partial, frac, amp, phase
+    phase = _gait_phase(np.ascontiguousarray(grid.speed, np.float64), phase0,
+                        float(p.gait_hz_per_mps), float(dt_s))
+    return partial, frac_latent, phase
 
 
 def _false_positives(rng: np.random.Generator, p: DetectorProfile, frames: int,

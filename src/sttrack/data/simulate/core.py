@@ -189,6 +189,54 @@ def _min_dist2(x: np.ndarray, y: np.ndarray, x_ref: np.ndarray, y_ref: np.ndarra
     return out
 
 
+@numba.njit(cache=True)
+def _vehicle_frame_grid(veh: np.ndarray, veh_cols: np.ndarray, park_xy: np.ndarray,
+                        park_h: np.ndarray, park_cols: np.ndarray, ped: np.ndarray,
+                        ped_cols: np.ndarray, ego_x: np.ndarray, ego_y: np.ndarray,
+                        c: np.ndarray, s: np.ndarray, ego_yaw: np.ndarray, sizes: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The objects' (T, A, 7) boxes (heading not yet wrapped), (T, A, 2) centres, speed, accel.
+
+    In the vehicle frame of each frame: the columns ``veh_cols`` of the (T, N, 7) vehicle states,
+    the parked vehicles ``park_cols`` (at rest) and the pedestrians ``ped_cols`` of their
+    (T, P, 7) states, in that order; ``c``, ``s`` the cosine and sine of the ego yaw. The
+    arithmetic of :func:`_rotate` of the map-frame offsets and motion, element for element.
+    """
+    frames = len(ego_x)
+    n_v, n_p = len(veh_cols), len(park_cols)
+    n = n_v + n_p + len(ped_cols)
+    boxes = np.empty((frames, n, 7))
+    xy_v = np.empty((frames, n, 2))
+    speed = np.empty((frames, n, 2))
+    accel = np.empty((frames, n, 2))
+    for t in range(frames):
+        ct, st = c[t], s[t]
+        for a in range(n):
+            if a < n_v:
+                src = veh[t, veh_cols[a]]
+                x, y, h = src[0], src[1], src[2]
+                vx, vy, ax, ay = src[3], src[4], src[5], src[6]
+            elif a < n_v + n_p:
+                q = park_cols[a - n_v]
+                x, y, h = park_xy[q, 0], park_xy[q, 1], park_h[q]
+                vx, vy, ax, ay = 0.0, 0.0, 0.0, 0.0
+            else:
+                src = ped[t, ped_cols[a - n_v - n_p]]
+                x, y, h = src[0], src[1], src[2]
+                vx, vy, ax, ay = src[3], src[4], src[5], src[6]
+            dx, dy = x - ego_x[t], y - ego_y[t]
+            bx = ct * dx + st * dy
+            by = -st * dx + ct * dy
+            xy_v[t, a, 0], xy_v[t, a, 1] = bx, by
+            boxes[t, a, 0], boxes[t, a, 1] = bx, by
+            boxes[t, a, 2] = 0.5 * sizes[a, 2]
+            boxes[t, a, 3], boxes[t, a, 4], boxes[t, a, 5] = sizes[a, 0], sizes[a, 1], sizes[a, 2]
+            boxes[t, a, 6] = h - ego_yaw[t]
+            speed[t, a, 0], speed[t, a, 1] = ct * vx + st * vy, -st * vx + ct * vy
+            accel[t, a, 0], accel[t, a, 1] = ct * ax + st * ay, -st * ax + ct * ay
+    return boxes, xy_v, speed, accel
+
+
 def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     """Simulates one segment; pure and deterministic in (name, seed, config).
 
@@ -236,11 +284,6 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
                             np.broadcast_to(parked.xy[:, 1], (frames, n_park)), ex, ey, reach_m)
     near_ped = _comes_near(ped_states[..., 0], ped_states[..., 1], ex, ey, reach_m)
     near = np.concatenate([near_veh, near_park, near_ped])
-    static_state = np.zeros((frames, int(near_park.sum()), 7))
-    static_state[:, :, 0:2] = parked.xy[near_park][None]
-    static_state[:, :, 2] = parked.heading[near_park][None]
-    state = np.concatenate([veh_states[:, 1:][:, near_veh], static_state,
-                            ped_states[:, near_ped]], axis=1)
     sizes = np.concatenate([
         np.stack([vehicles.length[1:], vehicles.width[1:], vehicles.height[1:]], 1),
         np.stack([parked.length, parked.width, parked.height], 1),
@@ -252,15 +295,14 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     ids = np.char.add(prefix, np.char.zfill(np.arange(len(cls)).astype(str), 4)).astype(object)
 
     sizes, cls, ids = sizes[near], cls[near], ids[near]
-    rel = state[..., :2] - ego_xy[:, None, :]
-    xy_v = _rotate(ego_yaw, rel)
-    boxes = np.empty((frames, len(cls), 7))
-    boxes[..., 0:2] = xy_v
-    boxes[..., 2] = 0.5 * sizes[None, :, 2]
-    boxes[..., 3:6] = sizes[None]
-    boxes[..., 6] = wrap_angle(state[..., 2] - ego_yaw[:, None])
-    speed = _rotate(ego_yaw, state[..., 3:5])
-    accel = _rotate(ego_yaw, state[..., 5:7])
+    # the vehicle-frame grid: moving vehicles, parked ones (at rest), pedestrians
+    boxes, xy_v, speed, accel = _vehicle_frame_grid(
+        np.ascontiguousarray(veh_states), np.flatnonzero(near_veh) + 1,
+        np.ascontiguousarray(parked.xy, np.float64), np.ascontiguousarray(parked.heading, np.float64),
+        np.flatnonzero(near_park), np.ascontiguousarray(ped_states), np.flatnonzero(near_ped),
+        ex, ey, np.cos(ego_yaw), np.sin(ego_yaw), np.ascontiguousarray(ego_yaw),
+        np.ascontiguousarray(sizes, np.float64))
+    boxes[..., 6] = wrap_angle(boxes[..., 6])
     range_m = np.hypot(xy_v[..., 0], xy_v[..., 1])
     labelled = range_m <= cfg.range_m
 

@@ -23,7 +23,12 @@ Usage::
 
     python mutation/run.py [--modules src/sttrack/geometry/iou.py ...] [--sample N] [--seed S]
                            [--budget-min M] [--all-operators] [--worktree] [--out DIR] [--keep]
-                           [--reuse DIR]
+                           [--reuse DIR] [--jobs N]
+
+``--jobs N`` runs N processes, each on its own copy of the tree (and its own baseline and warm
+numba cache) with every N-th mutant of each module; their reports (``--out``/shard-K) are
+merged into ``--out``. Each job is one process running one mutant at a time, so ``--jobs 2``
+uses both cores of an idle 2-core machine.
 
 ``--reuse DIR`` runs in the temporary folder a ``--keep`` run left (its tree and its warm numba
 cache: the cache is keyed by the source files' paths, so only the same folder reuses it); it
@@ -213,8 +218,13 @@ def inert_reason(spans: list[tuple[tuple[int, int], tuple[int, int], str]],
 
 def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: dict[str, Any],
                   sample: int | None, seed: int, warm: Path, all_operators: bool = False,
-                  budget_s: float | None = None) -> dict[str, Any]:
-    """Runs one module's mutants; returns its counts and survivors."""
+                  budget_s: float | None = None,
+                  shard: tuple[int, int] = (0, 1)) -> dict[str, Any]:
+    """Runs one module's mutants; returns its counts and survivors.
+
+    ``shard`` (k, n) runs only the k-th of n interleaved parts of the selected mutants (in
+    position order), so that n processes can share a module (``--jobs``).
+    """
     from cosmic_ray.work_db import WorkDB, use_db
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
@@ -264,6 +274,7 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
         n_subset = len(keep)
         if sample is not None and sample < len(keep):
             keep = random.Random(f"{seed}:{module}").sample(keep, sample)
+        keep = keep[shard[0]::shard[1]]
         kept = {i.job_id for i in keep}
         for item in items:
             if item.job_id not in kept:
@@ -311,6 +322,49 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
             "seconds": round(seconds, 1), "survivors": sorted(survivors, key=lambda s: s["line"])}
 
 
+def merge(reports: list[dict[str, Any]]) -> dict[str, Any]:
+    """One report from the reports of the shards of one run (``--jobs``)."""
+    out = {**reports[0], "modules": []}
+    for parts in zip(*(r["modules"] for r in reports), strict=True):
+        m = {**parts[0]}
+        for key in ("sampled", "run", "killed", "survived", "not_run_or_error"):
+            m[key] = sum(p[key] for p in parts)
+        m["budget_ran_out"] = any(p["budget_ran_out"] for p in parts)
+        m["seconds"] = max(p["seconds"] for p in parts)
+        m["baseline_s"] = max(p["baseline_s"] for p in parts)
+        scored = m["killed"] + m["survived"]
+        m["score"] = m["killed"] / scored if scored else None
+        m["survivors"] = sorted((s for p in parts for s in p["survivors"]),
+                                key=lambda s: (s["line"], s["operator"]))
+        out["modules"].append(m)
+    return out
+
+
+def _write_report(report: dict[str, Any], out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for name, text in (("mutation-report.json", json.dumps(report, indent=2) + "\n"),
+                       ("mutation-report.md", markdown(report))):
+        part = out / f".{name}.tmp"
+        part.write_text(text)
+        part.replace(out / name)
+
+
+def _run_jobs(argv: list[str], jobs: int, out: Path) -> int:
+    """Runs ``jobs`` shards of this command line in parallel and merges their reports."""
+    procs = [subprocess.Popen([sys.executable, __file__, *argv, "--shard", f"{k}/{jobs}",
+                               "--out", str(out / f"shard-{k}")]) for k in range(jobs)]
+    codes = [p.wait() for p in procs]
+    if any(codes):
+        return max(codes)
+    reports = [json.loads((out / f"shard-{k}" / "mutation-report.json").read_text())
+               for k in range(jobs)]
+    report = merge(reports)
+    report["jobs"] = jobs
+    _write_report(report, out)
+    print(markdown(report))
+    return 0
+
+
 def markdown(report: dict[str, Any]) -> str:
     """The report as Markdown: a score table, then each survivor's diff."""
     lines = [f"Mutation run on the {report['tree']}, operators: {report['operators']}, sample "
@@ -346,7 +400,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", action="store_true", help="keep the temporary copy")
     parser.add_argument("--reuse", type=Path, default=None,
                         help="the temporary folder of an earlier --keep run, reused as it is")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="processes, each on its own copy of the tree and a share of every "
+                             "module's mutants (reports merged in --out)")
+    parser.add_argument("--shard", default="0/1", help=argparse.SUPPRESS)  # K/N, for --jobs
     args = parser.parse_args(argv)
+    if args.jobs > 1:
+        if args.reuse is not None:
+            parser.error("--jobs does not combine with --reuse (each job has its own tree)")
+        rest = list(sys.argv[1:] if argv is None else argv)
+        for flag in ("--jobs", "--out"):  # each shard gets its own --out
+            while flag in rest:
+                i = rest.index(flag)
+                del rest[i:i + 2]
+            rest = [a for a in rest if not a.startswith(flag + "=")]
+        return _run_jobs(rest, args.jobs, args.out)
+    try:
+        k, n = (int(x) for x in args.shard.split("/"))
+    except ValueError:
+        parser.error("--shard is K/N")
+    if not 0 <= k < n:
+        parser.error("--shard is K/N with 0 <= K < N")
     config = tomllib.loads((REPO / "mutation" / "modules.toml").read_text())
     modules = args.modules or list(config["modules"])
     unknown = [m for m in modules if m not in config["modules"]]
@@ -373,18 +447,15 @@ def main(argv: list[str] | None = None) -> int:
             result = mutate_module(tree, module, config["modules"][module]["stages"],
                                    config.get("settings", {}), args.sample, args.seed,
                                    tmp / "numba-warm", args.all_operators,
-                                   None if args.budget_min is None else 60 * args.budget_min)
+                                   None if args.budget_min is None else 60 * args.budget_min,
+                                   (k, n))
             report["modules"].append(result)
             score = "-" if result["score"] is None else f"{100 * result['score']:.0f} %"
             print(f"{module}: {result['killed']} killed, {result['survived']} survived of "
                   f"{result['run']} run ({result['sampled']} sampled, {result['in_subset']} in "
                   f"the operator set, {result['mutants']} generated): {score} "
                   f"({result['seconds']:.0f} s)", file=sys.stderr)
-            for name, text in (("mutation-report.json", json.dumps(report, indent=2) + "\n"),
-                               ("mutation-report.md", markdown(report))):
-                part = args.out / f".{name}.tmp"
-                part.write_text(text)
-                part.replace(args.out / name)
+            _write_report(report, args.out)
         print(markdown(report))
     finally:
         if args.keep:

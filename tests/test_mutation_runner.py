@@ -78,3 +78,21 @@ def test_operator_subset(runner) -> None:  # type: ignore[no-untyped-def]
     assert runner.selected("core/NumberReplacer", 4, settings, False)      # n + 1
     assert not runner.selected("core/NumberReplacer", 5, settings, False)  # n - 1
     assert not runner.selected("core/RemoveDecorator", 0, settings, True)
+
+
+def test_shard_reports_merge_into_one(runner) -> None:  # type: ignore[no-untyped-def]
+    def part(killed: int, survived: int, lines: list[int], ran_out: bool, seconds: float) -> dict:
+        return {"tree": "commit x", "modules": [{
+            "module": "m.py", "mutants": 50, "in_subset": 20, "inert": {"annotation": 3},
+            "sampled": 10, "run": killed + survived + 1, "killed": killed, "survived": survived,
+            "not_run_or_error": 1, "budget_ran_out": ran_out, "seconds": seconds,
+            "baseline_s": seconds / 10, "score": None,
+            "survivors": [{"line": n, "operator": "op", "diff": ""} for n in lines]}]}
+    merged = runner.merge([part(6, 2, [9, 3], False, 100.0), part(7, 1, [5], True, 80.0)])
+    m = merged["modules"][0]
+    assert (m["mutants"], m["in_subset"], m["inert"]) == (50, 20, {"annotation": 3})
+    assert (m["sampled"], m["run"], m["killed"], m["survived"], m["not_run_or_error"]) == \
+        (20, 18, 13, 3, 2)
+    assert m["score"] == 13 / 16
+    assert m["budget_ran_out"] and m["seconds"] == 100.0
+    assert [s["line"] for s in m["survivors"]] == [3, 5, 9]

@@ -96,3 +96,26 @@ def test_shard_reports_merge_into_one(runner) -> None:  # type: ignore[no-untype
     assert m["score"] == 13 / 16
     assert m["budget_ran_out"] and m["seconds"] == 100.0
     assert [s["line"] for s in m["survivors"]] == [3, 5, 9]
+
+
+def test_recheck_reads_the_survivors_of_a_database(tmp_path: Path) -> None:
+    import sqlite3
+    spec = importlib.util.spec_from_file_location("mutation_recheck", ROOT / "mutation" / "recheck.py")
+    assert spec is not None and spec.loader is not None
+    recheck = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recheck)
+    db = tmp_path / "run.sqlite"
+    with sqlite3.connect(db) as con:
+        con.execute("create table mutation_specs (module_path, operator_name, operator_args, "
+                    "occurrence, start_pos_row, start_pos_col, end_pos_row, end_pos_col, "
+                    "definition_name, job_id)")
+        con.execute("create table work_results (worker_outcome, output, test_outcome, diff, job_id)")
+        for job, row, outcome in (("a", 12, "SURVIVED"), ("b", 3, "KILLED"), ("c", 7, "SURVIVED")):
+            con.execute("insert into mutation_specs values (?, ?, '{}', 0, ?, 4, ?, 5, 'f', ?)",
+                        ("m.py", "core/X", row, row, job))
+            con.execute("insert into work_results values ('NORMAL', '', ?, ?, ?)",
+                        (outcome, f"--- mutation diff ---\n--- a/m.py\n+++ b/m.py\n@@ {row}", job))
+    found = recheck.survivors(db)
+    assert [s["line"] for s in found] == [7, 12]
+    assert found[0]["span"] == ((7, 4), (7, 5))
+    assert found[0]["diff"].startswith("--- a/m.py") and "mutation diff" not in found[0]["diff"]

@@ -76,3 +76,22 @@ def test_unit_heading_cosine_is_within_the_guard_of_the_exact_cosine():
     # where the product clears the guard, the exact cosine is above the threshold too
     above = approx >= 0.2 + agents._COS_GUARD
     assert above.sum() > 1000 and (exact[above] >= 0.2).all()
+
+
+def test_unwrap_segments_is_np_unwrap_of_each_segment():
+    rng = np.random.default_rng(33)
+    counts = rng.integers(1, 40, 60)
+    counts[:3] = 1  # single-station tables
+    off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    # wrapped headings: smooth, then folded into [-pi, pi), with jumps of exactly pi
+    h = np.cumsum(rng.normal(0.0, 0.8, off[-1]))
+    h = np.mod(h + np.pi, 2 * np.pi) - np.pi
+    h[rng.uniform(size=len(h)) < 0.05] = np.pi
+    h[rng.uniform(size=len(h)) < 0.05] = -np.pi
+    # differences of exactly +-pi (numpy's boundary case): pairs (0, pi) and (0, -pi)
+    for i in rng.choice(len(h) - 1, 40, replace=False):
+        h[i], h[i + 1] = 0.0, rng.choice([np.pi, -np.pi])
+    want = np.concatenate([np.unwrap(h[off[q]:off[q + 1]]) for q in range(len(counts))])
+    got = agents._unwrap_segments(h, off)
+    assert got.tobytes() == want.tobytes()
+    assert (got != h).sum() > 100  # the corrections are exercised

@@ -34,6 +34,7 @@ from sttrack.data.simulate.world import (
     Curve,
     VehiclePaths,
     Walkers,
+    _segment_cumsum,
     poses_on_curves,
 )
 
@@ -574,15 +575,39 @@ def _tables(curves: list[Curve]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
         stations.append(np.arange(0.0, total + _TABLE_M, _TABLE_M))
         counts.append(len(stations[-1]))
     off = np.cumsum(counts).astype(np.int64)
-    # every curve's stations as one row of arc lengths (padded with its first station)
-    width = max(counts)
-    s = np.zeros((len(curves), width))
-    for q, st in enumerate(stations):
-        s[q, :len(st)] = st
-    x, y, h = poses_on_curves(curves, np.arange(len(curves)), s)
-    return (np.concatenate([x[q, :len(st)] for q, st in enumerate(stations)]),
-            np.concatenate([y[q, :len(st)] for q, st in enumerate(stations)]),
-            np.concatenate([np.unwrap(h[q, :len(st)]) for q, st in enumerate(stations)]), off)
+    # every station a row of its own (no padding to the longest curve)
+    s = np.concatenate(stations)[:, None]
+    x, y, h = poses_on_curves(curves, np.repeat(np.arange(len(curves)), counts[1:]), s)
+    return (np.ascontiguousarray(x[:, 0]), np.ascontiguousarray(y[:, 0]),
+            _unwrap_segments(np.ascontiguousarray(h[:, 0]), off), off)
+
+
+def _unwrap_segments(h: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """``np.unwrap`` of every segment ``h[off[q]:off[q + 1]]``, in one pass of its operations.
+
+    The differences across segment boundaries are computed but never used: each segment's
+    corrections are summed from its own first difference on (``_segment_cumsum``, numpy's
+    sequential cumsum).
+    """
+    period = 2 * np.pi
+    dd = np.diff(h)
+    interval_high = period / 2
+    interval_low = -interval_high
+    ddmod = np.mod(dd - interval_low, period) + interval_low
+    np.copyto(ddmod, interval_high, where=(ddmod == interval_low) & (dd > 0))
+    ph_correct = ddmod - dd
+    np.copyto(ph_correct, 0, where=abs(dd) < interval_high)
+    # vals[i]: the correction between h[i - 1] and h[i]; segments [off[q], off[q] + 1) (a
+    # segment's first point, not corrected) and [off[q] + 1, off[q + 1])
+    vals = np.concatenate([[0.0], ph_correct])
+    first = off[:-1]
+    bounds = np.sort(np.concatenate([off, first + 1])).astype(np.int64)
+    corr = _segment_cumsum(vals, bounds, False)
+    up = h.copy()
+    rest = np.ones(len(h), bool)
+    rest[first] = False
+    up[rest] = h[rest] + corr[rest]
+    return up
 
 
 def simulate_vehicles(paths: VehiclePaths, signal: np.ndarray, ped_xy: np.ndarray, dt_s: float,

@@ -19,6 +19,9 @@ from sttrack.data.simulate.detector import (
     _detected_rows,
     _frame_score_order,
     _gait_phase,
+    _np_clip,
+    _np_max,
+    _np_min,
     _pairwise_sum,
     _start_probs,
     _unit,
@@ -247,3 +250,20 @@ def test_frame_score_order_is_the_lexsort():
     assert np.array_equal(_frame_score_order(frame, scores), np.lexsort((-scores, frame)))
     empty = np.zeros(0, np.int64)
     assert len(_frame_score_order(empty, np.zeros(0, np.float32))) == 0
+
+
+def test_scalar_max_min_clip_are_numpys_on_signed_zeros_nan_and_inf():
+    vals = [0.0, -0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 0.5, 0.1, 1e-300]
+    for a in vals:
+        for b in vals:
+            for ours, theirs in ((_np_max, np.maximum), (_np_min, np.minimum)):
+                want = theirs(np.full(64, a), np.full(64, b))[0]  # the array loop (SIMD)
+                assert np.float64(ours(a, b)).tobytes() == want.tobytes(), (ours, a, b)
+                assert np.float64(ours(a, b)).tobytes() == np.float64(theirs(a, b)).tobytes()
+            if b != b:
+                continue
+            for hi in (0.5, 0.0, -0.0, np.inf):
+                if hi < b:
+                    continue
+                want = np.clip(np.full(64, a), b, hi)[0]
+                assert np.float64(_np_clip(a, b, hi)).tobytes() == want.tobytes(), (a, b, hi)

@@ -543,21 +543,21 @@ def _gait_phase(speed: np.ndarray, phase0: np.ndarray, hz_per_mps: float, dt: fl
 
 @numba.njit(cache=True, inline="always")
 def _np_max(a: float, b: float) -> float:
-    """``np.maximum`` of two floats (NaN-propagating, the first of equals)."""
-    return a if (a >= b or a != a) else b
+    """``np.maximum`` of two floats (NaN-propagating; of equals, e.g. 0 and -0, the second)."""
+    return a if (a > b or a != a) else b
 
 
 @numba.njit(cache=True, inline="always")
 def _np_min(a: float, b: float) -> float:
-    """``np.minimum`` of two floats (NaN-propagating, the first of equals)."""
-    return a if (a <= b or a != a) else b
+    """``np.minimum`` of two floats (NaN-propagating; of equals, e.g. 0 and -0, the second)."""
+    return a if (a < b or a != a) else b
 
 
 @numba.njit(cache=True, inline="always")
 def _np_clip(x: float, lo: float, hi: float) -> float:
-    """``np.clip`` of a float (numpy's clip loop: ``min(max(x, lo), hi)``, NaN-propagating)."""
-    y = x if (x > lo or x != x) else lo
-    return y if (y < hi or y != y) else hi
+    """``np.clip`` of a float: a bound only where ``x`` is beyond it (``x`` itself at equality)."""
+    y = lo if x < lo else x
+    return hi if y > hi else y
 
 
 @numba.njit(cache=True)

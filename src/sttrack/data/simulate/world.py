@@ -71,6 +71,38 @@ def _sinc(u: np.ndarray) -> np.ndarray:
     return np.where(small, 1.0 - u * u / 6.0, np.sin(safe) / safe)
 
 
+def _uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """``rng.uniform(lo, hi)`` for scalar bounds, bit for bit and the same draw.
+
+    numpy computes ``lo + (hi - lo) * next_double`` and ``rng.random()`` is that ``next_double``;
+    one call of ``random`` costs a quarter of one of ``uniform``. Pinned by
+    ``tests/data/simulate/test_world_scalars.py``.
+    """
+    if not hi - lo >= 0.0:
+        raise ValueError("high - low < 0")  # as rng.uniform does
+    return lo + (hi - lo) * rng.random()
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` of a float (a bound only beyond it; NaN stays NaN)."""
+    y = lo if x < lo else x
+    return hi if y > hi else y
+
+
+def _linspace(start: float, stop: float, num: int) -> np.ndarray:
+    """``np.linspace(start, stop, num)`` of floats, num >= 2: numpy's operations, fewer calls."""
+    y = np.arange(0, num, dtype=np.float64)
+    step = (stop - start) / (num - 1)
+    if step == 0:
+        y /= num - 1
+        y *= stop - start
+    else:
+        y *= step
+    y += start
+    y[-1] = stop
+    return y
+
+
 def advance(x: np.ndarray, y: np.ndarray, h: np.ndarray, k: np.ndarray, ds: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose after arc length ``ds`` on pieces of curvature ``k`` starting at ``(x, y, h)``."""
@@ -1427,7 +1459,8 @@ def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap, steps: 
                 # each pedestrian from its own stream: skipping one far away changes no other
                 subs.append(np.random.default_rng(int(rng.integers(2**62))))
                 leg_side.append((a, side))
-    starts = [_walk_start(sub, config, roads, a) for sub, (a, _) in zip(subs, leg_side, strict=True)]
+    totals = [roads.direction(a, False).total for a in range(roads.legs)]
+    starts = [_walk_start(sub, config, totals[a]) for sub, (a, _) in zip(subs, leg_side, strict=True)]
     near = np.ones(len(subs), bool)
     if near_xy is not None and subs:
         legs = np.array([a for a, _ in leg_side])
@@ -1441,27 +1474,31 @@ def walkers(rng: np.random.Generator, config: SimConfig, roads: RoadMap, steps: 
             d2 = ((near_xy[None, :, 0] - px[:, None]) ** 2
                   + (near_xy[None, :, 1] - py[:, None]) ** 2).min(axis=1)
             near[rows] = ~(d2 > near_m ** 2)
-    plans = [_walk_plan(subs[q], config, roads, *leg_side[q], walk_len_s, starts[q])
+    plans = [_walk_plan(subs[q], config, roads, *leg_side[q], walk_len_s, starts[q],
+                        totals[leg_side[q][0]])
              for q in np.flatnonzero(near)]
     curves, rows_ = _build_walks(roads, [pl for pl in plans if pl is not None])
     return _finish_walkers(rng, config, curves, rows_, steps)
 
 
-def _walk_start(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: int
+def _walk_start(rng: np.random.Generator, config: SimConfig, total: float
                 ) -> tuple[float, bool, bool, bool, bool, float]:
-    """A pedestrian's first draws: speed, what it does, its direction and start station."""
-    hi = min(roads.direction(a, False).total, PED_REACH_M)
-    v = rng.uniform(0.9, 1.7)
-    r = rng.uniform()
-    toward = rng.uniform() < 0.5
+    """A pedestrian's first draws: speed, what it does, its direction and start station.
+
+    ``total`` is the length of the leg's centre line.
+    """
+    hi = min(total, PED_REACH_M)
+    v = _uniform(rng, 0.9, 1.7)
+    r = rng.random()
+    toward = rng.random() < 0.5
     standing = r < config.standing_frac
     r -= config.standing_frac
     rest = 1.0 - config.standing_frac
     crossing = not standing and r < config.crossing_frac * rest
     jaywalk = not standing and not crossing and r < (config.crossing_frac
                                                       + config.jaywalk_frac) * rest
-    sta = rng.uniform(CROSSWALK_M + 6.0, 60.0) if crossing else rng.uniform(
-        20.0 if jaywalk else 0.0, hi)
+    sta = _uniform(rng, CROSSWALK_M + 6.0, 60.0) if crossing else _uniform(
+        rng, 20.0 if jaywalk else 0.0, hi)
     return v, toward, standing, crossing, jaywalk, sta
 
 
@@ -1497,58 +1534,60 @@ class _WalkPlan:
 
 
 def _walk_plan(rng: np.random.Generator, config: SimConfig, roads: RoadMap, a: int, side: float,
-               walk_len_s: float, start: tuple[float, bool, bool, bool, bool, float]
-               ) -> _WalkPlan | None:
-    """The remaining draws of one pedestrian of leg ``a``'s sidewalk on ``side`` (None: not built)."""
+               walk_len_s: float, start: tuple[float, bool, bool, bool, bool, float],
+               total: float) -> _WalkPlan | None:
+    """The remaining draws of one pedestrian of leg ``a``'s sidewalk on ``side`` (None: not built).
+
+    ``total`` is the length of the leg's centre line.
+    """
     v, toward, standing, crossing, jaywalk, sta = start
     sw = roads.sidewalk_m
-    centre = roads.direction(a, False)
     curb = float(roads.curb_m[a])
     if standing:
-        off = curb + sw * (rng.uniform(0.05, 0.15) if rng.uniform() < 0.5
-                           else rng.uniform(0.85, 0.95))
-        head = rng.uniform(-np.pi, np.pi)
+        off = curb + sw * (_uniform(rng, 0.05, 0.15) if rng.random() < 0.5
+                           else _uniform(rng, 0.85, 0.95))
+        head = _uniform(rng, -np.pi, np.pi)
         return _WalkPlan(0, a, side, v, [np.array([sta])], [None], off=off, head=head)
     # sidewalk "lanes" by direction (so that walkers rarely walk through each other)
     dir_sign = -1.0 if toward else 1.0
-    lane_frac = (0.3 + 0.2 * rng.uniform()) if dir_sign * side > 0 else (0.5 + 0.2 * rng.uniform())
+    lane_frac = (0.3 + 0.2 * rng.random()) if dir_sign * side > 0 else (0.5 + 0.2 * rng.random())
     off = curb + sw * lane_frac
     walk_m = v * walk_len_s
-    end_max = min(centre.total, LEG_LENGTH_M)
+    end_max = min(total, LEG_LENGTH_M)
     if not crossing and not jaywalk:
-        end = float(np.clip(sta + dir_sign * walk_m, 0.0, end_max))
+        end = _clip(sta + dir_sign * walk_m, 0.0, end_max)
         if abs(end - sta) < 4.0:
             return None
-        n = max(2, int(abs(end - sta) / rng.uniform(5.0, 9.0)) + 1)
-        stations = np.linspace(sta, end, n)
+        n = max(2, int(abs(end - sta) / _uniform(rng, 5.0, 9.0)) + 1)
+        stations = _linspace(sta, end, n)
         lat = side * (off + rng.normal(0.0, 0.2, n))
         dwell_first = float(rng.exponential(2.0))
         mid = -1
         dwell_mid: tuple[float, ...] = ()
-        if rng.uniform() < 0.35 and n > 2:
+        if rng.random() < 0.35 and n > 2:
             mid = int(rng.integers(1, n - 1))
-            dwell_mid = (float(rng.uniform(1.0, 8.0)),)
+            dwell_mid = (_uniform(rng, 1.0, 8.0),)
         return _WalkPlan(1, a, side, v, [stations], [lat], mid=mid,
                          dwell=(dwell_first, *dwell_mid))
     # along the sidewalk to a crossing point, across the road (waiting at the curb), then on
     jay = jaywalk
-    c_sta = sta + dir_sign * rng.uniform(5.0, 20.0) if jay else CROSSWALK_M
+    c_sta = sta + dir_sign * _uniform(rng, 5.0, 20.0) if jay else CROSSWALK_M
     if not 8.0 < c_sta < end_max - 30.0 and jay:
         return None
     toward_c = 1.0 if sta > c_sta else -1.0  # station decreases toward the crossing
     n = max(2, int(abs(sta - (c_sta + toward_c * 3.0)) / 7.0) + 1)
-    app = np.linspace(sta, c_sta + toward_c * 3.0, n)
+    app = _linspace(sta, c_sta + toward_c * 3.0, n)
     lat_app = side * (off + rng.normal(0.0, 0.2, n))
     curb_in = curb - (0.3 if jay else -0.3)
-    land = -side * (curb + sw * rng.uniform(0.3, 0.7))
-    away = 1.0 if rng.uniform() < 0.7 else -1.0
+    land = -side * (curb + sw * _uniform(rng, 0.3, 0.7))
+    away = 1.0 if rng.random() < 0.7 else -1.0
     if not jay:
         away = 1.0  # from the crosswalk at the junction edge, walk away from the junction
-    far_sta = float(np.clip(c_sta + away * walk_m, 0.0, end_max))
+    far_sta = _clip(c_sta + away * walk_m, 0.0, end_max)
     m = max(2, int(abs(far_sta - c_sta) / 7.0) + 1)
-    dep = np.linspace(c_sta + away * 3.0, far_sta, m)
+    dep = _linspace(c_sta + away * 3.0, far_sta, m)
     lat_dep = -side * (abs(land) + rng.normal(0.0, 0.2, m))
-    dwell = (float(rng.exponential(2.0)), 0.5 if not jay else float(rng.uniform(0.5, 4.0)))
+    dwell = (float(rng.exponential(2.0)), 0.5 if not jay else _uniform(rng, 0.5, 4.0))
     return _WalkPlan(2, a, side, v, [app, np.array([c_sta]), dep], [lat_app, None, lat_dep],
                      dwell=dwell, group=-1 if jay else int(roads.group[a]), jay=jay,
                      curb_in=curb_in, land=land)

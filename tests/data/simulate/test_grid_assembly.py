@@ -3,7 +3,8 @@
 ``core._vehicle_frame_grid`` reads the moving vehicles' states, the parked vehicles and the
 pedestrians' states at their columns and writes the vehicle-frame boxes, centres and motion in one
 pass. The reference is the numpy code before it (commit 1812491): the concatenated map-frame state,
-``core._rotate`` of the offsets and the motion, the wrapped heading.
+``core._rotate`` of the offsets and the motion, the wrapped heading. The compiled ``wrap_angle``
+(``detector._wrap_angle``, used here and by the detector) is pinned to the numpy one.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from sttrack.data.simulate import core
+from sttrack.data.simulate.detector import _wrap_column
 from sttrack.geometry.transforms import wrap_angle
 
 
@@ -51,10 +53,25 @@ def test_vehicle_frame_grid_is_the_numpy_assembly():
         veh, np.flatnonzero(near_veh) + 1, park_xy, park_h, np.flatnonzero(near_park), ped,
         np.flatnonzero(near_ped), ex, ey, np.cos(ego_yaw), np.sin(ego_yaw),
         np.ascontiguousarray(ego_yaw), sizes)
-    boxes[..., 6] = wrap_angle(boxes[..., 6])
     assert boxes.tobytes() == want.tobytes()
     assert got_xy.tobytes() == xy_v.tobytes()
     assert got_speed.tobytes() == speed.tobytes()
     assert got_accel.tobytes() == accel.tobytes()
     # signed zeros of the objects at rest (parked: c * 0 + s * 0 with s < 0 is -0 or +0)
     assert np.signbit(speed[:, near_veh.sum():near_veh.sum() + near_park.sum()]).any()
+
+
+def test_compiled_wrap_angle_is_wrap_angle():
+    rng = np.random.default_rng(42)
+    a = np.concatenate([
+        rng.uniform(-60.0, 60.0, 200000), rng.normal(0.0, 1e-12, 2000),
+        np.arange(-30, 31) * np.pi, np.arange(-30, 31) * np.pi + 1e-15,
+        np.nextafter(np.arange(-30, 31) * np.pi, 0.0), rng.uniform(-1e7, 1e7, 2000),
+        [0.0, -0.0, np.pi, -np.pi, 2 * np.pi, 5e-324, -5e-324, 1e300, -1e300],
+        # just below -pi: np.mod returns 2 pi there, folded back to -pi
+        np.nextafter(-np.pi - 2 * np.pi * np.arange(5), -np.inf)])
+    col = np.zeros((len(a), 3))
+    col[:, 1] = a
+    _wrap_column(col, 1)
+    assert col[:, 1].tobytes() == wrap_angle(a).tobytes()
+    assert (wrap_angle(a) != a).sum() > 100000

@@ -31,10 +31,16 @@ from sttrack.data.io import BoxTable, DatasetFolder, Segment
 from sttrack.data.schema import TableKind
 from sttrack.data.simulate import agents, sensor, world
 from sttrack.data.simulate.config import PROFILE_NAMES, DetectorProfile, SimConfig
-from sttrack.data.simulate.detector import SOURCE_CLUTTER, SOURCE_GHOST, ObjectGrid, detect
+from sttrack.data.simulate.detector import (
+    SOURCE_CLUTTER,
+    SOURCE_GHOST,
+    ObjectGrid,
+    _wrap_angle,
+    detect,
+)
 from sttrack.data.simulate.labels import label_objects
 from sttrack.errors import InputError
-from sttrack.geometry.transforms import make_pose, wrap_angle
+from sttrack.geometry.transforms import make_pose
 
 BURN_IN_S = 8.0
 REACH_MARGIN_M = 110.0
@@ -195,12 +201,13 @@ def _vehicle_frame_grid(veh: np.ndarray, veh_cols: np.ndarray, park_xy: np.ndarr
                         ped_cols: np.ndarray, ego_x: np.ndarray, ego_y: np.ndarray,
                         c: np.ndarray, s: np.ndarray, ego_yaw: np.ndarray, sizes: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The objects' (T, A, 7) boxes (heading not yet wrapped), (T, A, 2) centres, speed, accel.
+    """The objects' (T, A, 7) boxes, (T, A, 2) centres, speed and acceleration.
 
     In the vehicle frame of each frame: the columns ``veh_cols`` of the (T, N, 7) vehicle states,
     the parked vehicles ``park_cols`` (at rest) and the pedestrians ``ped_cols`` of their
     (T, P, 7) states, in that order; ``c``, ``s`` the cosine and sine of the ego yaw. The
-    arithmetic of :func:`_rotate` of the map-frame offsets and motion, element for element.
+    arithmetic of :func:`_rotate` of the map-frame offsets and motion, element for element, and
+    the heading wrapped as ``wrap_angle`` does.
     """
     frames = len(ego_x)
     n_v, n_p = len(veh_cols), len(park_cols)
@@ -231,7 +238,7 @@ def _vehicle_frame_grid(veh: np.ndarray, veh_cols: np.ndarray, park_xy: np.ndarr
             boxes[t, a, 0], boxes[t, a, 1] = bx, by
             boxes[t, a, 2] = 0.5 * sizes[a, 2]
             boxes[t, a, 3], boxes[t, a, 4], boxes[t, a, 5] = sizes[a, 0], sizes[a, 1], sizes[a, 2]
-            boxes[t, a, 6] = h - ego_yaw[t]
+            boxes[t, a, 6] = _wrap_angle(h - ego_yaw[t])
             speed[t, a, 0], speed[t, a, 1] = ct * vx + st * vy, -st * vx + ct * vy
             accel[t, a, 0], accel[t, a, 1] = ct * ax + st * ay, -st * ax + ct * ay
     return boxes, xy_v, speed, accel
@@ -302,7 +309,6 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
         np.flatnonzero(near_park), np.ascontiguousarray(ped_states), np.flatnonzero(near_ped),
         ex, ey, np.cos(ego_yaw), np.sin(ego_yaw), np.ascontiguousarray(ego_yaw),
         np.ascontiguousarray(sizes, np.float64))
-    boxes[..., 6] = wrap_angle(boxes[..., 6])
     range_m = np.hypot(xy_v[..., 0], xy_v[..., 1])
     labelled = range_m <= cfg.range_m
 
@@ -326,7 +332,8 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     labels = BoxTable.from_columns(
         TableKind.LABELS, timestamps[t_idx], lab.boxes.reshape(n_rows, 7)[flat], types[a_idx],
         speed=lab.speed.reshape(n_rows, 2)[flat], accel=lab.accel.reshape(n_rows, 2)[flat],
-        object_ids=ids[a_idx], num_lidar_points=points.reshape(n_rows)[flat],
+        object_ids=ids[a_idx].tolist(),  # a list: from_columns' str() pass over it is faster
+        num_lidar_points=points.reshape(n_rows)[flat],
         difficulty=np.zeros(len(t_idx), np.int8),
         extra={"sim_visibility": vis.reshape(n_rows)[flat].astype(np.float32),
                "sim_true_speed_x": true_speed[flat, 0], "sim_true_speed_y": true_speed[flat, 1],

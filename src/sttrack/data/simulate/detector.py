@@ -42,7 +42,7 @@ import numpy as np
 
 from sttrack.data.simulate.config import CLASS_TYPES, DetectorProfile
 from sttrack.data.simulate.world import vehicle_sizes
-from sttrack.geometry.transforms import inverse_pose, wrap_angle
+from sttrack.geometry.transforms import inverse_pose
 
 SOURCE_TRUE, SOURCE_SPLIT, SOURCE_CLUTTER, SOURCE_GHOST, SOURCE_DUPLICATE = 0, 1, 2, 3, 4
 """Values of the ``sim_source`` diagnostic column."""
@@ -343,7 +343,7 @@ def detect(rng: np.random.Generator, grid: ObjectGrid, profile: DetectorProfile,
 
     frame = np.concatenate(out_frame).astype(np.int64)
     all_boxes = np.concatenate(out_boxes)
-    all_boxes[:, 6] = wrap_angle(all_boxes[:, 6])
+    _wrap_column(all_boxes, 6)
     scores = _sigmoid(np.concatenate(out_logit)).astype(np.float32)
     in_range = np.hypot(all_boxes[:, 0], all_boxes[:, 1]) <= range_m
     order = _frame_score_order(frame, scores)
@@ -483,15 +483,13 @@ def _detected_rows(p: DetectorProfile, flat: np.ndarray, a_idx: np.ndarray, cls:
     cls = np.ascontiguousarray(cls, np.int64)
     box = np.ascontiguousarray(box)
     speed, vis = flat_of("speed"), flat_of("visibility")
-    out, g, h_err = _box_errors(
+    out, g, h_wrap = _box_errors(
         flat, np.ascontiguousarray(a_idx, np.int64), cls, n, box, r, trig, vis, flat_of("dtheta"),
         flat_of("partial", np.bool_), flat_of("frac_latent"), speed, flat_of("bias_lon"),
         flat_of("bias_lat"), flat_of("bias_head"), flat_of("flipped", np.bool_),
         np.ascontiguousarray(size_bias, np.float64), white, tables, p.error_range_scale_m,
         p.error_points_ref, p.occlusion_bias_frac, p.occlusion_lateral_gain,
         p.occlusion_shrink_frac, p.gait_amplitude_m)
-    out[:, 6] = wrap_angle(out[:, 6])
-    h_wrap = wrap_angle(2.0 * h_err)
     log_n = np.log1p(n)
     consts = np.array([p.score_iou_gain, p.score_points_gain, float(np.log(1000.0)),
                        p.score_sigma, p.static_speed_mps, p.velocity_sigma_static_mps,
@@ -542,6 +540,23 @@ def _gait_phase(speed: np.ndarray, phase0: np.ndarray, hz_per_mps: float, dt: fl
 
 
 @numba.njit(cache=True, inline="always")
+def _wrap_angle(a: float) -> float:
+    """:func:`~sttrack.geometry.transforms.wrap_angle` of a float, bit for bit.
+
+    numba's float ``%`` is Python's (and ``np.mod``'s) remainder: fmod, then the divisor's sign.
+    """
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return w - 2.0 * math.pi if w >= math.pi else w
+
+
+@numba.njit(cache=True)
+def _wrap_column(a: np.ndarray, col: int) -> None:
+    """``a[:, col] = wrap_angle(a[:, col])`` in place."""
+    for r in range(a.shape[0]):
+        a[r, col] = _wrap_angle(a[r, col])
+
+
+@numba.njit(cache=True, inline="always")
 def _np_max(a: float, b: float) -> float:
     """``np.maximum`` of two floats (NaN-propagating; of equals, e.g. 0 and -0, the second)."""
     return a if (a > b or a != a) else b
@@ -569,7 +584,7 @@ def _box_errors(flat: np.ndarray, a_idx: np.ndarray, cls: np.ndarray, n: np.ndar
                 white: np.ndarray, tables: np.ndarray, range_scale: float, points_ref: float,
                 bias_frac: float, lateral_gain: float, shrink_frac: float, gait_amp: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The detected boxes (heading not yet wrapped), the error scale ``g`` and the heading error.
+    """The detected boxes, the error scale ``g`` and the wrapped double heading error.
 
     The dense inputs are flat (T * A) grids read at ``flat``.
     """
@@ -617,9 +632,9 @@ def _box_errors(flat: np.ndarray, a_idx: np.ndarray, cls: np.ndarray, n: np.ndar
         out[q, 4] = _np_max(width * f1 * (1.0 - shrink), 0.1 * width)
         out[q, 5] = det_h
         h_err = g * (tables[4, c] * bias_head[fq] + tables[5, c] * white[q, 6])
-        out[q, 6] = heading + h_err + math.pi * (1.0 if flipped[fq] else 0.0)
+        out[q, 6] = _wrap_angle(heading + h_err + math.pi * (1.0 if flipped[fq] else 0.0))
         g_out[q] = g
-        h_out[q] = h_err
+        h_out[q] = _wrap_angle(2.0 * h_err)
     return out, g_out, h_out
 
 

@@ -299,7 +299,10 @@ def simulate_segment(name: str, seed: int, config: SimConfig) -> Segment:
     cls = np.concatenate([np.where(vehicles.kind[1:] == world.KIND_CYCLIST, 2, 0),
                           np.zeros(n_park, np.int64), np.ones(n_ped, np.int64)]).astype(np.int64)
     prefix = np.array(["V", "P", "C"])[cls]
-    ids = np.char.add(prefix, np.char.zfill(np.arange(len(cls)).astype(str), 4)).astype(object)
+    if len(cls):
+        ids = np.char.add(prefix, np.char.zfill(np.arange(len(cls)).astype(str), 4)).astype(object)
+    else:  # an empty world (np.char.zfill cannot take an empty array)
+        ids = np.empty(0, object)
 
     sizes, cls, ids = sizes[near], cls[near], ids[near]
     # the vehicle-frame grid: moving vehicles, parked ones (at rest), pedestrians

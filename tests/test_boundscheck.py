@@ -53,6 +53,7 @@ print("bounds ok")
 def test_pipeline_runs_with_bounds_checking(tmp_path: Path) -> None:
     env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
            "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)])}
-    run = subprocess.run([sys.executable, "-c", WORKLOAD], env=env, cwd=tmp_path,
+    # cwd: the tree, so that mutation/run.py finds (and stops) it by its working folder
+    run = subprocess.run([sys.executable, "-c", WORKLOAD], env=env, cwd=ROOT,
                          capture_output=True, text=True, timeout=540, check=False)
     assert run.returncode == 0 and "bounds ok" in run.stdout, run.stderr[-3000:]

@@ -193,3 +193,16 @@ def test_compiled_pair_iou_equals_the_vectorised_one():
     got = np.array([[iou_3d_pair(a[i], ca[i], b[j], cb[j]) for j in range(40)] for i in range(40)])
     np.testing.assert_allclose(got, want, atol=1e-12)
     assert (want > 0).sum() > 40
+
+
+def test_a_box_with_itself_scores_one_at_most() -> None:
+    """Rounding: the clipped area of a box with itself comes out up to ~2e-12 above or below its
+    l x w (about half the boxes each way), so the unclipped ratio can exceed 1. The documented
+    range [0, 1] (GIoU [-1, 1]) holds exactly, and the self-score is 1 within rounding."""
+    rng = np.random.default_rng(7)
+    a = np.column_stack([rng.normal(0, 50, (400, 3)), rng.uniform(0.2, 12, (400, 3)),
+                         rng.uniform(-4, 4, 400)])
+    for fn in (bev_iou, iou_3d, bev_giou, giou_3d):
+        self_score = np.diag(fn(a, a))
+        assert self_score.max() <= 1.0, fn.__name__
+        np.testing.assert_allclose(self_score, 1.0, rtol=0, atol=1e-10, err_msg=fn.__name__)

@@ -55,3 +55,19 @@ def test_sparse_pairs_are_exactly_those_within_the_centre_gate(max_dist_m):
     within = set(zip(*np.nonzero(dist <= max_dist_m), strict=True))
     assert set(zip(ii.tolist(), jj.tolist(), strict=True)) <= within
     np.testing.assert_allclose(1.0 - cc, giou_3d(a, b)[ii, jj], atol=1e-12)
+
+
+def test_degenerate_boxes_have_the_geometry_modules_giou():
+    """Boxes of zero volume (flat, or a zero length): union 0. giou_3d defines GIoU -1 when the
+    hull still has volume (boxes apart) and 0 when it has none; the compiled pairs follow it
+    (a mutant returning -2 there survived the suite)."""
+    flat = np.array([[0.0, 0.0, 0.0, 4.0, 2.0, 0.0, 0.3],      # flat, at z 0
+                     [10.0, 3.0, 1.0, 4.0, 2.0, 0.0, 1.0],     # flat, higher and apart
+                     [0.0, 0.0, 0.0, 0.0, 2.0, 1.5, 0.0]])     # zero length
+    other = np.array([[0.5, 0.0, 2.0, 4.0, 2.0, 0.0, 0.0],     # flat, above the first
+                      [10.0, 3.0, 1.0, 4.0, 2.0, 0.0, 1.0],    # the same flat box
+                      [6.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.5]])    # zero length, apart
+    want = giou_3d(flat, other)
+    assert (want == -1.0).any() and (want == 0.0).any()
+    ii, jj = (x.ravel().astype(np.int64) for x in np.indices(want.shape))
+    np.testing.assert_allclose(giou_3d_pairs(flat, other, ii, jj), want.ravel(), atol=1e-12)

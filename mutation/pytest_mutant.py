@@ -16,11 +16,14 @@ Usage: python mutation/pytest_mutant.py --warm DIR --stale geometry/iou [...] --
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 
@@ -66,15 +69,60 @@ def main() -> int:
             fresh_cache(args.warm, args.stale, cache)
         env = {**os.environ, "NUMBA_CACHE_DIR": str(cache),
                "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
-        for stage in filter(None, stages):
-            # --timeout=0: cosmic-ray's per-mutant timeout governs, not pytest-timeout's 600 s per
-            # test (a cold numba compile of the pinned runs at nice 15 on a loaded machine is longer)
+        baseline = os.environ.get("MUTATION_BASELINE") == "1"
+        limits = [] if baseline else stage_limits(args.warm)
+        seconds = []
+        for i, stage in enumerate(filter(None, stages)):
+            # --timeout=0: the per-stage limit below governs, not pytest-timeout's 600 s per test
+            # (a cold numba compile of the pinned runs at nice 15 on a loaded machine is longer)
             cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
                    "-p", "no:randomly", "--timeout=0", *stage]
-            status = subprocess.run(cmd, env=env, check=False).returncode
+            t0 = time.perf_counter()
+            status = run_stage(cmd, env, limits[i] if i < len(limits) else None)
+            seconds.append(time.perf_counter() - t0)
             if status != 0:
                 return status
+        if baseline:
+            (args.warm / STAGE_TIMES).write_text(json.dumps(seconds) + "\n")
         return 0
+
+
+STAGE_TIMES = "stage-seconds.json"
+"""The baseline's wall time per stage, in the warm cache folder."""
+
+
+def stage_limits(warm: Path, factor: float | None = None, slack_s: float = 60.0) -> list[float]:
+    """Each stage's time limit; [] without a recorded baseline.
+
+    The limit is ``factor`` (``MUTATION_TIMEOUT_FACTOR``, default 4) times the baseline's wall
+    time of that stage plus ``slack_s``.
+
+    cosmic-ray's own timeout covers the whole command (every stage, the pinned-accuracy runs
+    included: ~25 min for metrics/matching.py), so a mutant that loops forever in the first
+    stage's unit tests would hold the run that long; per stage it is stopped after ~1-2 min.
+    """
+    if factor is None:
+        factor = float(os.environ.get("MUTATION_TIMEOUT_FACTOR", "4"))
+    path = warm / STAGE_TIMES
+    if not path.is_file():
+        return []
+    return [factor * t + slack_s for t in json.loads(path.read_text())]
+
+
+def run_stage(cmd: list[str], env: dict[str, str], limit_s: float | None) -> int:
+    """Runs one stage and returns its exit status.
+
+    Past ``limit_s`` its whole process group is killed and 124 returned (a timeout counts as
+    killed, as in cosmic-ray).
+    """
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+    try:
+        return proc.wait(timeout=limit_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        print(f"stage timed out after {limit_s:.0f} s: {' '.join(cmd[-3:])}", file=sys.stderr)
+        return 124
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -119,3 +120,22 @@ def test_recheck_reads_the_survivors_of_a_database(tmp_path: Path) -> None:
     assert [s["line"] for s in found] == [7, 12]
     assert found[0]["span"] == ((7, 4), (7, 5))
     assert found[0]["diff"].startswith("--- a/m.py") and "mutation diff" not in found[0]["diff"]
+
+
+def test_a_stage_past_its_limit_is_stopped_and_counts_as_killed(tmp_path: Path) -> None:
+    import json
+    import time
+    spec = importlib.util.spec_from_file_location("pytest_mutant", ROOT / "mutation" / "pytest_mutant.py")
+    assert spec is not None and spec.loader is not None
+    mutant = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mutant)
+    assert mutant.stage_limits(tmp_path) == []  # no baseline recorded: no limit
+    (tmp_path / mutant.STAGE_TIMES).write_text(json.dumps([10.0, 100.0]))
+    assert mutant.stage_limits(tmp_path, factor=4.0) == [100.0, 460.0]
+    sleeper = [sys.executable, "-c", "import subprocess, sys, time; "
+               "subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
+               "time.sleep(60)"]
+    t0 = time.perf_counter()
+    assert mutant.run_stage(sleeper, dict(os.environ), 1.0) == 124
+    assert time.perf_counter() - t0 < 30
+    assert mutant.run_stage([sys.executable, "-c", "raise SystemExit(3)"], dict(os.environ), 30.0) == 3

@@ -37,6 +37,12 @@ CLASSES = ("vehicle", "pedestrian", "cyclist")
 ABS_TOL = 1e-9
 """Float noise only: every pinned figure is a deterministic function of the seed."""
 
+MOTP_ABS_TOL = 1e-6
+"""The MOTP_S figures' tolerance: they average STT's float32 states, whose last bits depend on the
+CPU's SIMD kernels in torch (an AVX2 AMD EPYC moved the stt MOTP figures by up to 1.3e-8 from the
+AVX-512 Intel Xeon they were pinned on, with every count, MOTA and cutoff equal). Those keep
+ABS_TOL, and every planted bug of docs/testing.md moves one of them."""
+
 FIGURES = ("num_objects_gt", "mota", "s_mota", "fp", "miss", "mismatch", "motp_vel", "motp_acc",
            "score_cutoff", "s_mota_score_cutoff")
 """The pinned figures per class; the two best cutoffs see a score compared with > instead of >=
@@ -227,7 +233,8 @@ def differences(got: dict[str, dict[str, float]], want: dict[str, dict[str, floa
             continue
         for fig in FIGURES:
             a, b = got[cls].get(fig), want[cls].get(fig)
-            if a is None or b is None or not math.isclose(a, b, rel_tol=0.0, abs_tol=ABS_TOL):
+            tol = MOTP_ABS_TOL if fig.startswith("motp_") else ABS_TOL
+            if a is None or b is None or not math.isclose(a, b, rel_tol=0.0, abs_tol=tol):
                 lines.append(f"{cls}.{fig}: pinned {b!r}, got {a!r}")
     return lines
 

@@ -52,13 +52,16 @@ def test_workers_give_the_same_bytes(tiny_dataset, tmp_path):
         (["--tracker", "kf", "--data", "{missing}"], "dataset folder not found"),
         (["--tracker", "kf", "--config", "{bad_toml}"], "unknown key"),
         (["--tracker", "kf", "--config", "{missing}"], "config file not found"),
+        (["--tracker", "stt", "--checkpoint", "{garbage}"], "not a readable STT checkpoint"),
     ],
-    ids=["missing data", "typo in config", "missing config"],
+    ids=["missing data", "typo in config", "missing config", "corrupt checkpoint"],
 )
 def test_track_errors_are_one_line(tiny_dataset, tmp_path, capsys, args, message):
     bad = tmp_path / "bad.toml"
     bad.write_text("[kf]\nhigh_scor = 0.3\n")
-    args = [a.format(missing=tmp_path / "nope", bad_toml=bad) for a in args]
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint")
+    args = [a.format(missing=tmp_path / "nope", bad_toml=bad, garbage=garbage) for a in args]
     if "--data" not in args:
         args += ["--data", str(tiny_dataset)]
     with pytest.raises(SystemExit) as exc:
@@ -66,6 +69,7 @@ def test_track_errors_are_one_line(tiny_dataset, tmp_path, capsys, args, message
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing is left behind by a command that failed
 
 
 def test_track_help(capsys):

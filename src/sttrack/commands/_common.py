@@ -14,8 +14,13 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
-def fresh_output_dir(path: str | Path) -> Path:
+def fresh_output_dir(path: str | Path, *, create: bool = True) -> Path:
     """Checks that an output folder is absent or empty, and creates it.
+
+    Args:
+        path: the folder.
+        create: False: only check (the caller creates it once its inputs are known good, so that
+            a command that fails on them leaves no folder behind).
 
     Raises:
         InputError: if it exists and is not empty (we never mix old and new results).
@@ -27,7 +32,8 @@ def fresh_output_dir(path: str | Path) -> Path:
         if any(path.iterdir()):
             raise InputError("output folder exists and is not empty; choose a new one or "
                              "remove it", path=path)
-    path.mkdir(parents=True, exist_ok=True)
+    if create:
+        path.mkdir(parents=True, exist_ok=True)
     return path
 
 

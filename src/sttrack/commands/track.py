@@ -33,7 +33,8 @@ def track(data: Path, tracker_name: str, out: Path, checkpoint: Path | None,
           config_path: Path | None, workers: int, stats_path: Path | None) -> None:
     """Run a tracker (kf, state-head or stt) over a dataset folder."""
     DatasetFolder(data).segment_names()  # a bad data folder fails before OUT is created
-    fresh_output_dir(out)
+    # checked now, created by track_folder once the tracker (config, checkpoint) has loaded
+    fresh_output_dir(out, create=False)
     stats = track_folder(data, out, tracker_name, config_path=config_path, checkpoint=checkpoint,
                          workers=workers, progress=True)
     if stats_path is not None:

@@ -25,23 +25,22 @@ from sttrack.data.io import BoxTable, Segment
 from sttrack.data.simulate import SimConfig, scene_seed, simulate_segment
 
 PINNED = {
-    # first pinned on an Intel Xeon (AVX-512), session 4 (commit 1ea43b0), and green in CI since
-    "x86-64-v4": {
-        "strong": "ad8b331d63d7217ce5454e172ecce53e83bef7ac8eb1bdcfe5e5a46aee7ab1d1",
-        "weak": "8baf5f465dd0baba0947e523fbe7b7f5327134f753409ecbd21b26d9982fe81b",
-    },
-    # an AMD EPYC (AVX2, FMA3, no AVX-512), 2026-12-17, the same code
+    # the calibrated detector profiles and cyclist braking of 2026-12-17 (session 6), on an AMD
+    # EPYC (AVX2, FMA3, no AVX-512)
     "x86-64-v3": {
-        "strong": "80c106ece3088dbbdb67a82fe463420155b59e596d8950a635ba2e56193f8278",
-        "weak": "d8c21a5e4d6a72d35008fa9747a385d63851540fc6925766f509c4463cc60891",
+        "strong": "86d252a4c329f5ee6480561e7ee2cecb719bd42aa9bd39e152dfb3f810517cb2",
+        "weak": "a0b604a999ddfa0df925827616d9fb5e7eca52a2f1de429f5a67469dd13c1538",
     },
     # the same machine with NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 X86_V3 AVX512F AVX512_SKX X86_V4
     # AVX512_ICL AVX512_SPR" (numpy's SSE baseline loops)
     "baseline": {
-        "strong": "cff9dde1c95c99aa21e9924d8c4b40e2ca9f1e9850fe9229e77e6fca9a26aa7e",
-        "weak": "2842c8b8ede5fab30734797d1b307409c8004a9c5ad96d933485e654da476752",
+        "strong": "a5937818c3b2cf3dd7cb99aa64befd1f3aaa84db66d10c857456c999fbeb96bb",
+        "weak": "c503d8a5b2d45cd461972a0636e78ac3c2c1ef790de1988e0bdcfecd88f574c0",
     },
 }
+"""Digests per numpy SIMD level. x86-64-v4 (AVX-512) is not pinned for this world: no machine of
+that level was at hand when it changed (the previous world's v4 digests are in git history, commit
+d396e85); pin it from such a machine with ``python -m tests.data.simulate.test_pinned_output``."""
 
 
 def numpy_simd_level() -> str:
@@ -89,4 +88,13 @@ def test_one_segment_of_seed_1000_is_bit_identical_to_the_pinned_digest(profile)
     seg = simulate_segment("sim-s1000-0000", scene_seed(1000, 0), cfg)
     assert len(seg.labels) > 1000 and len(seg.detections) > 1000
     level = numpy_simd_level()
+    if level not in PINNED:
+        pytest.skip(f"no digest pinned for numpy SIMD level {level} (see PINNED)")
     assert segment_digest(seg) == PINNED[level][profile], f"numpy SIMD level {level}"
+
+
+if __name__ == "__main__":  # prints this machine's digests, for pinning its level
+    for name in ("strong", "weak"):
+        segment = simulate_segment("sim-s1000-0000", scene_seed(1000, 0),
+                                   SimConfig.for_profile(name, frames=200))
+        print(numpy_simd_level(), name, segment_digest(segment))

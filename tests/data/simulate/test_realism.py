@@ -210,11 +210,6 @@ def test_every_frame_has_objects_and_labels_in_range(strong_segments):
 
 # --- issue 11's targets at full size (slow): 12 x 200 frames of a seed no other test or tuning uses
 
-CYCLIST_STOPS = pytest.mark.xfail(
-    strict=True, reason="world v2's cyclists brake at up to 8 m/s^2 with 60-78 m/s^3 jerk (IDM "
-                        "emergency stops), which a 0.5 s fit smooths: mean accel error 0.126; "
-                        "remove this mark when cyclists brake like cyclists")
-
 
 @pytest.fixture(scope="module")
 def full_v2():
@@ -248,8 +243,7 @@ def test_full_pedestrians_accelerate(full_v2):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cls", ["vehicle", "pedestrian",
-                                 pytest.param("cyclist", marks=CYCLIST_STOPS)])
+@pytest.mark.parametrize("cls", ["vehicle", "pedestrian", "cyclist"])
 def test_full_labels(full_v2, cls):
     gt = full_v2["classes"][cls]["gt"]
     for part in ("all", "static", "moving"):

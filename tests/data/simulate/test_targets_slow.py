@@ -46,10 +46,6 @@ def test_strong_detector_targets(full):
     assert 0.60 <= s["overall"]["recall_level2"] <= 0.85
 
 
-@pytest.mark.xfail(strict=True, reason="world v2: 0.258 of the strong detector's score >= 0.5 "
-                   "detections are unmatched on this seed (issue 2: <= 0.25), mostly true boxes "
-                   "below IoU 0.7; better boxes would lift the KF above the paper's band "
-                   "(docs/tracking.md); remove this mark when the calibration restores it")
 def test_strong_false_share(full):
     assert 0.02 <= full["strong"]["overall"]["false_fraction_score_0.5"] <= 0.25
 

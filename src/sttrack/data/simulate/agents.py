@@ -13,7 +13,9 @@ against the nearest agent ahead on their own path (vehicles, cyclists, pedestria
 candidate ahead is tested against the own path's pose at its distance, so leaders are found in
 curves), red and yellow signals (a virtual stopped leader at the stop line, with a yellow
 dilemma-zone rule), curve speed limits ``sqrt(a_lat / |k|)`` (braking toward them before the
-curve) and left-turn yielding to oncoming traffic. Accelerations are jerk-limited.
+curve) and left-turn yielding to oncoming traffic. Accelerations are jerk-limited. Cyclists
+follow the same model but brake like riders: at most 4 m/s^2, reached at 8 m/s^3 (no emergency
+stop of a car's 8 m/s^2 at 25 m/s^3).
 
 Pedestrians walk their curve from stop to stop: a preferred speed that changes at random times,
 acceleration and braking ramps of 0.5-1.5 m/s^2 (jerk-limited), a braking curve that ends exactly
@@ -42,6 +44,8 @@ _JERK_UP = 2.5
 _JERK_DOWN = 6.0
 _JERK_EMERGENCY = 25.0
 _B_MAX = 8.0
+_B_MAX_CYCLIST = 4.0  # a bicycle's hard braking (harder pitches the rider over the bar)
+_JERK_CYCLIST = 8.0  # how fast a rider gets to it
 _YELLOW_STOP_DECEL = 3.0
 _LOOKAHEAD_M = 90.0
 _TABLE_M = 2.0  # spacing of the path tables of the leader search
@@ -541,10 +545,13 @@ def _simulate_vehicles(pc_s: np.ndarray, pc_x: np.ndarray, pc_y: np.ndarray, pc_
                 a_des -= am * (s_star / max(gap, 0.05)) ** 2
             if a_curve < -0.6 * b:  # brake for a curve only when it is time to
                 a_des = min(a_des, a_curve)
-            a_des = max(-_B_MAX, min(am, a_des))
+            bike = kind[i] == KIND_CYCLIST
+            a_des = max(-(_B_MAX_CYCLIST if bike else _B_MAX), min(am, a_des))
             a_prev = acc[i]
             if a_des > a_prev:
                 a_new = min(a_des, a_prev + _JERK_UP * dt)
+            elif bike:
+                a_new = max(a_des, a_prev - _JERK_CYCLIST * dt)
             else:
                 jerk = _JERK_EMERGENCY if a_des < -b - 1.0 else _JERK_DOWN
                 a_new = max(a_des, a_prev - jerk * dt)

@@ -279,9 +279,10 @@ def test_written_size_smoothing(options, fraction):
     tracker, frame = _clean_run(STTConfig(**{"size_grow_smoothing": 0.0, **options}))
     before = tracker._boxes(np.arange(len(tracker.life)))[:, 3:6]
     det = _with(frame.detections, 0.9)
-    # a 25 % growth: large enough to measure the filter, small enough that every track still takes
-    # its own detection (the world-v2 checkpoint drops one association at +50 %)
-    growth = 1.25
+    # a 20 % growth: large enough to measure the filter, small enough that every track still takes
+    # its own detection (the world-v2 checkpoint dropped one association at +50 %, the calibrated
+    # world's at +25 %)
+    growth = 1.2
     grown = dataclasses.replace(det, boxes=det.boxes * np.array([1, 1, 1, growth, growth, growth, 1]))
     tracker.step(dataclasses.replace(frame, detections=grown))
     assert (tracker.life.misses == 0).all() and len(tracker.life) == len(before)

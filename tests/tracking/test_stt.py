@@ -297,8 +297,8 @@ def test_defaults_are_the_dev_tuned_settings():
            c.lifecycle.min_hits, c.lifecycle.max_age, c.lifecycle.max_coast_output,
            c.lifecycle.score_decay, c.class_min_score, c.high_score, c.birth_min_dist_m,
            c.size_grow_smoothing, c.position_smoothing, c.motion_smoothing)
-    assert got == (0.2, 0.1, 10, "association", 0.2, 0.05, False, 0.5, 2, 30, 2, 0.3,
-                   (0.5, 0.0, 0.0), 0.7, 0.0, 0.8, 0.5, 0.7)
+    assert got == (0.05, 0.1, 10, "association", 0.2, 0.05, True, 0.5, 2, 30, 4, 0.3,
+                   (0.5, 0.0, 0.0), 0.7, 0.0, 0.8, 0.5, 1.0)
 
 
 # -- the packed inference path against the padded training-forward formulation -----------------

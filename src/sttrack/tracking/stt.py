@@ -280,13 +280,14 @@ class STTConfig(FrozenConfig):
             a detection matched this frame starts no track (0: off).
     """
 
-    # Defaults: `sttrack tune --tracker stt` on the world-v2 dev split (seed 2000, strong profile,
-    # the shipped world-v2 checkpoint): one round on 6 segments x 200 frames from the previous
-    # defaults (61 trials, objective 0.6067 -> 0.6185), then one on all 10 (0.6162 -> 0.6177);
-    # see docs/stt.md "Tuning the tracker settings".
+    # Defaults: `sttrack tune --tracker stt --data DEV --segments 6 --rounds 1` on the dev split
+    # of the calibrated world (seed 2000, strong profile, the shipped checkpoint; session 6), from
+    # the previous defaults (61 trials, objective 0.5397 -> 0.5515: association threshold 0.2 ->
+    # 0.05, two association stages, 4 coasted frames written instead of 2, motion smoothing 0.7 ->
+    # 1.0); see docs/stt.md "Tuning the tracker settings".
     lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.5, min_hits=2, max_age=30,
-                                                 max_coast_output=2, score_decay=0.3)
-    assoc_threshold: float = 0.2
+                                                 max_coast_output=4, score_decay=0.3)
+    assoc_threshold: float = 0.05
     min_score: float = 0.1
     class_min_score: tuple[float, float, float] = (0.5, 0.0, 0.0)
     context_radius_m: float = 0.0
@@ -296,7 +297,7 @@ class STTConfig(FrozenConfig):
     align_speed_mps: tuple[float, float, float] = (2.0, 1.0, 1.5)
     threads: int = 1
     torchscript: bool = True
-    two_stage: bool = False
+    two_stage: bool = True
     high_score: float = 0.7
     score_mode: str = "association"
     birth_suppress_prob: float = 0.2
@@ -304,7 +305,7 @@ class STTConfig(FrozenConfig):
     size_smoothing: float = 0.05
     size_grow_smoothing: float = 0.8
     position_smoothing: float = 0.5
-    motion_smoothing: float = 0.7
+    motion_smoothing: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.assoc_threshold < 1.0:

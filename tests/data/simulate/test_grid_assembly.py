@@ -3,8 +3,9 @@
 ``core._vehicle_frame_grid`` reads the moving vehicles' states, the parked vehicles and the
 pedestrians' states at their columns and writes the vehicle-frame boxes, centres and motion in one
 pass. The reference is the numpy code before it (commit 1812491): the concatenated map-frame state,
-``core._rotate`` of the offsets and the motion, the wrapped heading. The compiled ``wrap_angle``
-(``detector._wrap_angle``, used here and by the detector) is pinned to the numpy one.
+``_rotate`` of the offsets and the motion (``core._rotate`` then), the wrapped heading. The
+compiled ``wrap_angle`` (``detector._wrap_angle``, used here and by the detector) is pinned to the
+numpy one.
 """
 
 from __future__ import annotations
@@ -14,6 +15,12 @@ import numpy as np
 from sttrack.data.simulate import core
 from sttrack.data.simulate.detector import _wrap_column
 from sttrack.geometry.transforms import wrap_angle
+
+
+def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotates (T, A, 2) vectors by -yaw (T,) (map frame -> vehicle frame): ``core._rotate``."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
 def test_vehicle_frame_grid_is_the_numpy_assembly():
@@ -40,14 +47,14 @@ def test_vehicle_frame_grid_is_the_numpy_assembly():
     static_state[:, :, 2] = park_h[near_park][None]
     state = np.concatenate([veh[:, 1:][:, near_veh], static_state, ped[:, near_ped]], axis=1)
     rel = state[..., :2] - ego[:, None, :2]
-    xy_v = core._rotate(ego_yaw, rel)
+    xy_v = _rotate(ego_yaw, rel)
     want = np.empty((frames, len(sizes), 7))
     want[..., 0:2] = xy_v
     want[..., 2] = 0.5 * sizes[None, :, 2]
     want[..., 3:6] = sizes[None]
     want[..., 6] = wrap_angle(state[..., 2] - ego_yaw[:, None])
-    speed = core._rotate(ego_yaw, state[..., 3:5])
-    accel = core._rotate(ego_yaw, state[..., 5:7])
+    speed = _rotate(ego_yaw, state[..., 3:5])
+    accel = _rotate(ego_yaw, state[..., 5:7])
 
     boxes, got_xy, got_speed, got_accel = core._vehicle_frame_grid(
         veh, np.flatnonzero(near_veh) + 1, park_xy, park_h, np.flatnonzero(near_park), ped,

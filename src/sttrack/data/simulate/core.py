@@ -57,12 +57,6 @@ def segment_name(seed: int, index: int) -> str:
     return f"sim-s{seed}-{index:04d}"
 
 
-def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotates (T, A, 2) vectors by -yaw (T,) (map frame -> vehicle frame)."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
-
-
 def _simulate_world(rng: np.random.Generator, cfg: SimConfig, burn: int, frames: int
                     ) -> tuple[world.VehiclePaths, world.StaticObjects, world.Walkers, np.ndarray,
                                np.ndarray]:
@@ -205,9 +199,9 @@ def _vehicle_frame_grid(veh: np.ndarray, veh_cols: np.ndarray, park_xy: np.ndarr
 
     In the vehicle frame of each frame: the columns ``veh_cols`` of the (T, N, 7) vehicle states,
     the parked vehicles ``park_cols`` (at rest) and the pedestrians ``ped_cols`` of their
-    (T, P, 7) states, in that order; ``c``, ``s`` the cosine and sine of the ego yaw. The
-    arithmetic of :func:`_rotate` of the map-frame offsets and motion, element for element, and
-    the heading wrapped as ``wrap_angle`` does.
+    (T, P, 7) states, in that order; ``c``, ``s`` the cosine and sine of the ego yaw. Each
+    offset and motion vector is rotated by -yaw as ``(c x + s y, -s x + c y)``, element for
+    element, and the heading wrapped as ``wrap_angle`` does.
     """
     frames = len(ego_x)
     n_v, n_p = len(veh_cols), len(park_cols)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sqlite3
 import subprocess
 import sys
@@ -33,7 +32,7 @@ from typing import Any
 import tomllib
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run import REPO, copy_tree, importers, inert_reason, inert_spans  # noqa: E402
+from run import REPO, copy_tree, inert_reason, inert_spans, mutant_command, run_baseline  # noqa: E402
 
 
 def survivors(db: Path) -> list[dict[str, Any]]:
@@ -70,13 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="sttrack-recheck-") as tmp:
         tree, warm = Path(tmp) / "tree", Path(tmp) / "numba-warm"
         what = copy_tree(tree, args.worktree)
-        tests = [t for stage in stages for t in [*stage, "+"]][:-1]
-        cmd = [sys.executable, str(REPO / "mutation" / "pytest_mutant.py"), "--warm", str(warm),
-               "--stale", *importers(tree / "src", module), "--", *tests]
-        base = subprocess.run(cmd, cwd=tree, env={**os.environ, "MUTATION_BASELINE": "1"},
-                              capture_output=True, text=True, check=False)
-        if base.returncode != 0:
-            raise SystemExit(f"{module}: the tests fail unmutated:\n{base.stdout[-3000:]}")
+        cmd = mutant_command(tree, module, stages, warm)
+        run_baseline(cmd, tree, module)
         pristine = (tree / module).read_bytes()
         spans = inert_spans(pristine.decode())
         for s in found:

@@ -147,6 +147,31 @@ def _run(cmd: list[str], cwd: Path, **kw: Any) -> subprocess.CompletedProcess[st
     return subprocess.run(cmd, cwd=cwd, text=True, capture_output=True, check=False, **kw)
 
 
+def mutant_command(tree: Path, module: str, stages: list[list[str]], warm: Path) -> list[str]:
+    """The command every mutant of ``module`` is tested with (run in ``tree``).
+
+    Its stages run through ``mutation/pytest_mutant.py``, with a per-mutant numba cache copied
+    from ``warm`` minus the entries of the module and of the modules that import it.
+    """
+    tests = [t for stage in stages for t in [*stage, "+"]][:-1]
+    return [sys.executable, "mutation/pytest_mutant.py", "--warm", str(warm), "--stale",
+            *importers(tree / "src", module), "--", *tests]
+
+
+def run_baseline(cmd: list[str], tree: Path, module: str) -> float:
+    """Runs the mutants' command unmutated; returns its seconds.
+
+    It fills the warm numba cache and times the stages. A failure stops the run: a broken command
+    would kill every mutant.
+    """
+    t0 = time.perf_counter()
+    check = _run(cmd, tree, env={**os.environ, "MUTATION_BASELINE": "1"})
+    if check.returncode != 0:
+        raise SystemExit(f"{module}: the tests fail unmutated:\n"
+                         f"{(check.stdout + check.stderr)[-3000:]}")
+    return time.perf_counter() - t0
+
+
 def selected(operator: str, occurrence: int, settings: dict[str, Any], all_operators: bool) -> bool:
     """Whether a mutant of ``operator`` (its ``occurrence``-th in the module) is in the run."""
     if operator.startswith(tuple(settings.get("exclude-operators", ()))):
@@ -229,18 +254,8 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     bin_dir = Path(sys.executable).parent
-    stale = importers(tree / "src", module)
-    tests = [t for stage in stages for t in [*stage, "+"]][:-1]
-    test_cmd = [sys.executable, "mutation/pytest_mutant.py", "--warm", str(warm), "--stale",
-                *stale, "--", *tests]
-    # Baseline: the exact command the mutants get must pass unmutated (a broken command would
-    # kill every mutant); this run fills the warm numba cache and times the tests.
-    t0 = time.perf_counter()
-    check = _run(test_cmd, tree, env={**os.environ, "MUTATION_BASELINE": "1"})
-    baseline_s = time.perf_counter() - t0
-    if check.returncode != 0:
-        raise SystemExit(f"{module}: the tests fail unmutated:\n"
-                         f"{(check.stdout + check.stderr)[-3000:]}")
+    test_cmd = mutant_command(tree, module, stages, warm)
+    baseline_s = run_baseline(test_cmd, tree, module)
     timeout = settings.get("timeout-factor", 4.0) * baseline_s + 60.0
     slug = module.replace("/", "_").removesuffix(".py")
     cfg = tree / f".mutation-{slug}.toml"

@@ -73,7 +73,8 @@ def test_deterministic(ckpt):
 def test_empty_frame_then_recovery(ckpt):
     seg = labelled_segment("gap", frames=8, objects=3, seed=9, fp_per_frame=0.0, miss_rate=0.0)
     tracker = _tracker(ckpt, lifecycle=STTConfig().lifecycle.replace(max_age=3, min_hits=1,
-                                                                    birth_score=0.5))
+                                                                    birth_score=0.5),
+                       class_birth_score=(0.0, 0.0, 0.0))
     for i in range(5):
         before = tracker.step(_frame(seg, i))
     ids_before = set(before.object_ids)
@@ -95,7 +96,8 @@ def test_empty_frame_then_recovery(ckpt):
 def test_hundreds_of_detections(ckpt):
     seg = labelled_segment("crowd", frames=3, objects=300, seed=10, fp_per_frame=100.0)
     # (the synthetic scores are uniform in [0.6, 1]: a birth score they all pass)
-    tracker = _tracker(ckpt, lifecycle=STTConfig().lifecycle.replace(birth_score=0.5))
+    tracker = _tracker(ckpt, lifecycle=STTConfig().lifecycle.replace(birth_score=0.5),
+                       class_birth_score=(0.0, 0.0, 0.0))
     for f in seg.frames():
         out = tracker.step(f)
     assert len(seg.detections) / 3 > 300
@@ -216,7 +218,8 @@ def test_two_stage_low_score_updates_but_never_births(two_stage, born):
     life = STTConfig().lifecycle.replace(birth_score=0.2, min_hits=1)
     tracker, frame = _clean_run(STTConfig(lifecycle=life, two_stage=two_stage, high_score=0.5,
                                           min_score=0.1, birth_suppress_prob=0.0,
-                                          class_min_score=(0.0, 0.0, 0.0), birth_min_dist_m=0.0))
+                                          class_min_score=(0.0, 0.0, 0.0), birth_min_dist_m=0.0,
+                                          class_birth_score=(0.0, 0.0, 0.0)))
     ids = set(tracker.life.id_str)
     det = frame.detections
     far = det.take(np.array([0]))
@@ -225,6 +228,32 @@ def test_two_stage_low_score_updates_but_never_births(two_stage, born):
     assert (tracker.life.misses[:len(ids)] == 0).all()  # every track took its low-score detection
     assert set(out.object_ids) >= ids
     assert len(tracker.life) == len(ids) + born
+
+
+@needs_shipped
+@pytest.mark.parametrize(("which", "born"), [("none", 1), ("its class", 0), ("other classes", 1)])
+def test_class_birth_score_floors_births_of_one_class_not_updates(which, born):
+    life = STTConfig().lifecycle.replace(birth_score=0.2, min_hits=1)
+    model, _ = load_model(SHIPPED)
+    seg = labelled_segment("opt", frames=12, objects=5, seed=21, fp_per_frame=0.0,
+                           miss_rate=0.0, noise_m=0.05, feature_dim=model.config.appearance_dim)
+    far_class = {1: 0, 2: 1, 4: 2}[int(seg.detections.types[0])]
+    floor = {"none": (0.0, 0.0, 0.0),
+             "its class": tuple(0.8 if i == far_class else 0.0 for i in range(3)),
+             "other classes": tuple(0.0 if i == far_class else 0.8 for i in range(3))}[which]
+    tracker, frame = _clean_run(STTConfig(lifecycle=life, two_stage=False, min_score=0.1,
+                                          birth_suppress_prob=0.0, class_min_score=(0.0, 0.0, 0.0),
+                                          birth_min_dist_m=0.0, class_birth_score=floor))
+    ids = set(tracker.life.id_str)  # born from the 0.9-score detections of the first frames
+    det = frame.detections
+    far = det.take(np.array([0]))
+    far = dataclasses.replace(far, boxes=far.boxes + np.array([30.0, 30.0, 0, 0, 0, 0, 0]))
+    out = tracker.step(dataclasses.replace(frame, detections=_with(det, 0.5, _with(far, 0.5))))
+    assert (tracker.life.misses[:len(ids)] == 0).all()  # below the floor still updates tracks
+    assert set(out.object_ids) >= ids
+    assert len(tracker.life) == len(ids) + born
+    with pytest.raises(ValueError, match="class_birth_score"):
+        STTConfig(class_birth_score=(0.0, 1.5, 0.0))
 
 
 @needs_shipped
@@ -296,9 +325,9 @@ def test_defaults_are_the_dev_tuned_settings():
            c.birth_suppress_prob, c.size_smoothing, c.two_stage, c.lifecycle.birth_score,
            c.lifecycle.min_hits, c.lifecycle.max_age, c.lifecycle.max_coast_output,
            c.lifecycle.score_decay, c.class_min_score, c.high_score, c.birth_min_dist_m,
-           c.size_grow_smoothing, c.position_smoothing, c.motion_smoothing)
+           c.size_grow_smoothing, c.position_smoothing, c.motion_smoothing, c.class_birth_score)
     assert got == (0.05, 0.1, 10, "association", 0.2, 0.05, True, 0.5, 2, 30, 4, 0.3,
-                   (0.5, 0.0, 0.0), 0.7, 0.0, 0.8, 0.5, 1.0)
+                   (0.5, 0.0, 0.0), 0.7, 0.0, 0.8, 0.5, 1.0, (0.85, 0.0, 0.0))
 
 
 # -- the packed inference path against the padded training-forward formulation -----------------
@@ -433,6 +462,9 @@ def test_per_class_floor_candidates():
     cand = dict(STT_SEARCH_SPACE)["class_min_score"]((0.0, 0.2, 0.0))
     assert (0.3, 0.2, 0.0) in cand and (0.0, 0.4, 0.0) in cand and (0.0, 0.2, 0.0) not in cand
     assert all(c[2] == 0.0 for c in cand)
+    births = dict(STT_SEARCH_SPACE)["class_birth_score"]((0.85, 0.0, 0.0))
+    assert (0.85, 0.0, 0.9) in births and (0.0, 0.0, 0.0) in births and (0.85, 0.7, 0.0) in births
+    assert (0.85, 0.0, 0.0) not in births and all(sum(x > 0 for x in c) <= 2 for c in births)
 
 
 def test_position_smoothing_is_an_alpha_filter_of_tsd(ckpt):
@@ -467,7 +499,7 @@ def test_position_smoothing_is_an_alpha_filter_of_tsd(ckpt):
 def test_size_grows_faster_than_it_shrinks(ckpt):
     life = STTConfig().lifecycle.replace(birth_score=0.0, min_hits=1)
     tracker = _tracker(ckpt, lifecycle=life, size_smoothing=0.1, size_grow_smoothing=0.8,
-                       class_min_score=(0.0, 0.0, 0.0))
+                       class_min_score=(0.0, 0.0, 0.0), class_birth_score=(0.0, 0.0, 0.0))
     seg = labelled_segment("size", frames=3, objects=1, seed=34, fp_per_frame=0.0, miss_rate=0.0)
     frames = list(seg.frames())
     tracker.step(frames[0])

@@ -239,6 +239,10 @@ class STTConfig(FrozenConfig):
         min_score: detections below this score are ignored.
         class_min_score: per-class floor on top of ``min_score`` (vehicle, pedestrian, cyclist):
             a detection is used iff its score >= max(min_score, its class's floor).
+        class_birth_score: per-class floor on top of ``lifecycle.birth_score`` (vehicle,
+            pedestrian, cyclist): an unmatched detection starts a track only if its score is also
+            >= its class's floor (matching is unchanged: a detection below it can still update
+            a track).
         context_radius_m: context search radius around each track's prediction (0: the radius
             the checkpoint was trained with).
         new_track_zero_motion: new tracks start with zero velocity and acceleration (the paper's
@@ -284,12 +288,14 @@ class STTConfig(FrozenConfig):
     # of the calibrated world (seed 2000, strong profile, the shipped checkpoint; session 6), from
     # the previous defaults (61 trials, objective 0.5397 -> 0.5515: association threshold 0.2 ->
     # 0.05, two association stages, 4 coasted frames written instead of 2, motion smoothing 0.7 ->
-    # 1.0); see docs/stt.md "Tuning the tracker settings".
+    # 1.0); see docs/stt.md "Tuning the tracker settings". Session 7: the per-class birth floor
+    # (`--keys class_birth_score` on all 10 dev segments, 0.5502 -> 0.5540: vehicles 0.85).
     lifecycle: LifecycleConfig = LifecycleConfig(birth_score=0.5, min_hits=2, max_age=30,
                                                  max_coast_output=4, score_decay=0.3)
     assoc_threshold: float = 0.05
     min_score: float = 0.1
     class_min_score: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    class_birth_score: tuple[float, float, float] = (0.85, 0.0, 0.0)
     context_radius_m: float = 0.0
     new_track_zero_motion: bool = False
     use_appearance: bool = True
@@ -314,6 +320,8 @@ class STTConfig(FrozenConfig):
             raise ValueError("need 0 <= min_score <= high_score <= 1")
         if any(not 0.0 <= v <= 1.0 for v in self.class_min_score):
             raise ValueError("class_min_score values must be in [0, 1]")
+        if any(not 0.0 <= v <= 1.0 for v in self.class_birth_score):
+            raise ValueError("class_birth_score values must be in [0, 1]")
         if self.score_mode not in SCORE_MODES:
             raise ValueError(f"score_mode must be one of {', '.join(SCORE_MODES)}")
         if not 0.0 <= self.size_smoothing <= 1.0 or not 0.0 <= self.size_grow_smoothing <= 1.0:
@@ -349,10 +357,13 @@ class STTTracker:
         self.context_size = int(mc.context_size)
         self.appearance_dim = int(mc.appearance_dim)
         self.radius = self.config.context_radius_m or context_radius_m
+        classes = (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)
         self._class_floor = np.zeros(max(int(t) for t in ObjectType) + 1)
-        for t, v in zip((ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST),
-                        self.config.class_min_score, strict=True):
+        self._birth_floor = np.zeros(len(self._class_floor))
+        for t, v, b in zip(classes, self.config.class_min_score, self.config.class_birth_score,
+                           strict=True):
             self._class_floor[int(t)] = v
+            self._birth_floor[int(t)] = b
         # Per-type speed above which the heading is aligned with the velocity (a sign takes the
         # cyclists' value, an unknown type the vehicles', as a sorted lookup of the types gives).
         known = [int(t) for t in (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)]
@@ -481,7 +492,7 @@ class STTTracker:
         free[di] = False
         if c.two_stage:
             free &= scores >= c.high_score
-        free &= self.life.birth_mask(scores)
+        free &= self.life.birth_mask(scores) & (scores >= self._birth_floor[types])
         if prob is not None and c.birth_suppress_prob > 0.0:
             free &= prob.max(axis=0) < c.birth_suppress_prob
         if c.birth_min_dist_m > 0.0 and len(di) and free.any():

@@ -67,11 +67,12 @@ SEARCH_SPACE: list[tuple[str, Candidates]] = [
 ]
 """Dotted config keys and how to get their candidate values from the current one."""
 
-def _per_class_floor(*values: float) -> Candidates:
-    """Tuples that change one of the (vehicle, pedestrian) entries to each value in turn."""
+def _per_class_floor(*values: float, classes: tuple[int, ...] = (0, 1)) -> Candidates:
+    """Tuples that change one ``classes`` entry of (vehicle, pedestrian, cyclist) to each value."""
     def candidates(v: Any) -> list[Any]:
         v = tuple(float(x) for x in v)
-        out = [tuple(x if j != i else val for j, x in enumerate(v)) for i in (0, 1) for val in values]
+        out = [tuple(x if j != i else val for j, x in enumerate(v)) for i in classes
+               for val in values]
         return [c for c in dict.fromkeys(out) if c != v]
     return candidates
 
@@ -83,6 +84,8 @@ STT_SEARCH_SPACE: list[tuple[str, Candidates]] = [
     ("min_score", _grid(0.05, 0.1, 0.2, 0.3, 0.4)),
     ("class_min_score", _per_class_floor(0.0, 0.2, 0.3, 0.4, 0.5)),
     ("lifecycle.birth_score", _grid(0.5, 0.6, 0.7, 0.8)),
+    ("class_birth_score", _per_class_floor(0.0, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9,
+                                           classes=(0, 1, 2))),
     ("assoc_threshold", _grid(0.05, 0.1, 0.2, 0.3, 0.5)),
     ("birth_suppress_prob", _grid(0.0, 0.2, 0.5)),
     ("birth_min_dist_m", _grid(0.0, 1.0, 2.0)),

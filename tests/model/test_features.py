@@ -187,16 +187,40 @@ def _one(heading, speed=(np.nan, np.nan), positions=((0.0, 0.0),)):
       2.0 - np.pi),
      (2.0, (np.nan, np.nan), ((0.3, 0.2), (0.0, 0.0)), 2.0),
      (2.0, (np.cos(2.0) * 3, np.sin(2.0) * 3),
-      ((np.cos(2.0 + np.pi) * 3, np.sin(2.0 + np.pi) * 3), (0.0, 0.0)), 2.0)],
+      ((np.cos(2.0 + np.pi) * 3, np.sin(2.0 + np.pi) * 3), (0.0, 0.0)), 2.0),
+     (0.0, (0.0, 3.0), ((0.0, 0.0),), 0.0),
+     (0.0, (np.nan, np.nan), ((0.0, -2.0), (0.0, 0.0)), 0.0)],
     ids=["one detection, no velocity: its heading", "flipped heading, moving: turned back",
          "heading along the velocity", "static (0.11 m/s): the heading as measured",
          "no velocity: the displacement gives the course", "no velocity, moved < 1 m: heading",
-         "the detector's velocity wins over the displacement"])
+         "the detector's velocity wins over the displacement",
+         "velocity exactly across the heading: not against it", "displacement exactly across"])
 def test_reference_yaw_rule(heading, speed, positions, want):
     rec, valid = _one(heading, speed, positions)
     got = F.reference_yaw(rec, valid)[0]
     assert np.angle(np.exp(1j * (got - want))) == pytest.approx(0.0, abs=1e-12)
     assert -np.pi <= got < np.pi
+    assert F._reference_yaw_one(rec[0], valid[0]) == got  # the compiled per-track rule
+
+
+def test_batched_leading_dimensions_equal_the_flat_call():
+    """Documented (...) shapes: two leading dimensions give the flat call's values."""
+    rng = np.random.default_rng(8)
+    rec = _records(2 * 3 * 4, rng).reshape(2, 3, 4, -1)
+    rec[0, :, :, 7:9] = np.nan  # no detector velocity: the displacement from the oldest slot
+    valid = rng.uniform(size=(2, 3, 4)) < 0.7
+    valid[..., 0] = True
+    yaw = F.reference_yaw(rec, valid)
+    assert yaw.shape == (2, 3)
+    np.testing.assert_array_equal(yaw.reshape(-1), F.reference_yaw(rec.reshape(6, 4, -1),
+                                                                   valid.reshape(6, 4)))
+    states = rng.normal(size=(2, 3, 6)) * 5
+    origin = rng.normal(size=(2, 3, 3))
+    ref = F.states_to_reference(states, origin, yaw)
+    assert ref.shape == (2, 3, 6)
+    np.testing.assert_array_equal(ref.reshape(6, 6), F.states_to_reference(
+        states.reshape(6, 6), origin.reshape(6, 3), yaw.reshape(6)))
+    np.testing.assert_allclose(F.states_to_world(ref, origin, yaw), states, atol=1e-9)
 
 
 def test_reference_yaw_ignores_padding():

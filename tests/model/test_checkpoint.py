@@ -24,6 +24,18 @@ def test_round_trip(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
 
 
+def test_same_checkpoint_same_bytes(tmp_path):
+    """Same seed, same bytes: the file does not depend on its name or on the temporary name."""
+    model = _model()
+    save_checkpoint(tmp_path / "a.pt", model, {"seed": 3}, {"step": 7})
+    save_checkpoint(tmp_path / "a2.pt", model, {"seed": 3}, {"step": 7})
+    (tmp_path / "sub").mkdir()
+    save_checkpoint(tmp_path / "sub" / "a.pt", model, {"seed": 3}, {"step": 7})
+    first = (tmp_path / "a.pt").read_bytes()
+    assert (tmp_path / "a2.pt").read_bytes() == first
+    assert (tmp_path / "sub" / "a.pt").read_bytes() == first
+
+
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "other pickle"],
                          ids=["truncated", "random bytes", "empty file", "not an STT checkpoint"])
 def test_bad_file_is_one_line_error(tmp_path, damage):

@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-from sttrack.data.io import atomic_path
+from sttrack.data.io import atomic_open
 from sttrack.errors import InputError
 from sttrack.model.features import FRAME_CONVENTION
 from sttrack.model.modules import ModelConfig, STTModel
@@ -56,8 +56,10 @@ def save_checkpoint(path: str | Path, model: STTModel, train_config: dict[str, A
     }
     if training is not None:
         payload["training"] = training
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    # To an open file, not a file name: torch.save names the archive's records after the file it
+    # is given, which here is a random temporary name, so the same checkpoint got other bytes.
+    with atomic_open(path, "wb") as f:
+        torch.save(payload, f)
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:

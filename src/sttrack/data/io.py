@@ -260,7 +260,7 @@ def umask_mode(directory: bool = False) -> int:
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """Yields a temporary path beside ``path``; renames it to ``path`` when the block succeeds.
 
-    For writers that take a file name (Parquet, ``torch.save``, ...). The temporary file has the
+    For writers that take a file name (Parquet, ``np.savez``, ...). The temporary file has the
     usual permissions (:func:`umask_mode`). On any exception (Ctrl-C included) it is removed, so
     ``path`` is either the complete new file or untouched.
     """

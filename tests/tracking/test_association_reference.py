@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sttrack.geometry.iou import giou_3d
-from sttrack.tracking.association import giou_3d_pairs, giou_cost, giou_pairs
+from sttrack.tracking.association import giou_3d_pairs, giou_cost, giou_pairs, mahalanobis_cost
 
 
 def _boxes(seed):
@@ -71,3 +71,23 @@ def test_degenerate_boxes_have_the_geometry_modules_giou():
     assert (want == -1.0).any() and (want == 0.0).any()
     ii, jj = (x.ravel().astype(np.int64) for x in np.indices(want.shape))
     np.testing.assert_allclose(giou_3d_pairs(flat, other, ii, jj), want.ravel(), atol=1e-12)
+
+
+def test_mahalanobis_cost_is_the_quadratic_form_of_the_inverse_covariance():
+    """Against ``d^T S^-1 d`` with numpy's inverse, for correlated (non-diagonal) covariances."""
+    rng = np.random.default_rng(12)
+    m, n = 6, 9
+    a = rng.normal(size=(m, 2, 2))
+    cov = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(2)  # SPD, off-diagonal terms of either sign
+    pred = rng.uniform(-20, 20, (m, 2))
+    det = rng.uniform(-20, 20, (n, 2))
+    det[0] = pred[0] + [1.5, 0.0]  # dy == 0 and dx == 0 pairs: no division hides in the form
+    det[1] = pred[1] + [0.0, -2.0]
+    track_types = np.array([1, 1, 2, 2, 4, 1], np.int8)
+    det_types = np.array([1, 1, 1, 2, 2, 4, 4, 1, 2], np.int8)
+    got = mahalanobis_cost(cov, pred, det, track_types, det_types)
+    d = det[None, :, :] - pred[:, None, :]
+    want = np.einsum("mni,mij,mnj->mn", d, np.linalg.inv(cov), d)
+    same = track_types[:, None] == det_types[None, :]
+    np.testing.assert_allclose(got[same], want[same], rtol=1e-9, atol=1e-12)
+    assert np.isposinf(got[~same]).all()

@@ -91,3 +91,27 @@ def test_mahalanobis_cost_is_the_quadratic_form_of_the_inverse_covariance():
     same = track_types[:, None] == det_types[None, :]
     np.testing.assert_allclose(got[same], want[same], rtol=1e-9, atol=1e-12)
     assert np.isposinf(got[~same]).all()
+
+
+@pytest.mark.parametrize("gate", [-0.6, -0.3, -0.1])
+def test_gated_pairs_keep_every_pair_that_passes_the_gate(gate):
+    """giou_pairs skips disjoint pairs whose GIoU is provably below the gate (a lower bound of the
+    hull from the boxes' inscribed discs): every pair that passes the gate, by the geometry
+    module's exact GIoU, must still be listed. Tall, narrow boxes (pedestrians: height above
+    width) make a wrong disc radius (the height for the width) over-prune."""
+    rng = np.random.default_rng(5)
+    n = 80
+    a = np.column_stack([rng.uniform(-6, 6, (n, 2)), np.zeros(n), rng.uniform(0.4, 0.9, (n, 2)),
+                         rng.uniform(1.5, 2.0, n), rng.uniform(-np.pi, np.pi, n)])
+    b = a.copy()
+    b[:, 0:2] += rng.normal(0.0, 0.8, (n, 2))
+    b[:, 3:5] = rng.uniform(0.4, 0.9, (n, 2))
+    b[:, 6] = rng.uniform(-np.pi, np.pi, n)
+    types = np.ones(n, np.int8)
+    ii, jj, cc = giou_pairs(a, b, types, types, np.full(n, 3.0), np.full(n, gate))
+    exact = giou_3d(a, b)
+    dist = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    must = set(zip(*np.nonzero((dist <= 3.0) & (exact >= gate)), strict=True))
+    assert len(must) > 50 and sum(exact[p] <= 0 for p in must) >= 15  # disjoint pairs among them
+    assert must <= set(zip(ii.tolist(), jj.tolist(), strict=True))
+    np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)

@@ -107,11 +107,16 @@ def test_gated_pairs_keep_every_pair_that_passes_the_gate(gate):
     b[:, 0:2] += rng.normal(0.0, 0.8, (n, 2))
     b[:, 3:5] = rng.uniform(0.4, 0.9, (n, 2))
     b[:, 6] = rng.uniform(-np.pi, np.pi, n)
+    # stacked pairs: apart in height only, a small box under a large one (the bound's branch for
+    # vertically disjoint boxes, where the centres can be close)
+    b[:20, 0:2] = a[:20, 0:2] + rng.normal(0.0, 0.2, (20, 2))
+    b[:20, 3:5] = rng.uniform(2.0, 3.0, (20, 2))
+    b[:20, 2] = a[:20, 2] + 0.5 * (a[:20, 5] + b[:20, 5]) + 0.05
     types = np.ones(n, np.int8)
     ii, jj, cc = giou_pairs(a, b, types, types, np.full(n, 3.0), np.full(n, gate))
     exact = giou_3d(a, b)
     dist = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
     must = set(zip(*np.nonzero((dist <= 3.0) & (exact >= gate)), strict=True))
-    assert len(must) > 50 and sum(exact[p] <= 0 for p in must) >= 15  # disjoint pairs among them
+    assert len(must) > 30 and sum(exact[p] <= 0 for p in must) >= 15  # disjoint pairs among them
     assert must <= set(zip(ii.tolist(), jj.tolist(), strict=True))
     np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)

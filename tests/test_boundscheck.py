@@ -4,9 +4,10 @@ numba reads and writes past an array's end without complaint unless ``NUMBA_BOUN
 an off-by-one in a kernel (a loop to 5 over a box's 4 corners, a scratch view sliced too short)
 can leave the results intact on the inputs the tests use while reading or corrupting memory on
 others. This test runs the tracking and evaluation pipeline once in a subprocess compiled with
-bounds checking: the IoU kernels, the KF tracker (Kalman filter, sparse GIoU association,
-assignment), the STT tracker with the shipped checkpoint (the compiled feature kernels) and the
-evaluator (matching, CLEAR counts, identity metrics). Any out-of-bounds index raises
+bounds checking: the IoU kernels, an assignment that is dense throughout, the KF tracker
+(Kalman filter, sparse GIoU association, assignment), the STT tracker with the shipped
+checkpoint (the compiled feature kernels) and the evaluator (matching, CLEAR counts, identity
+metrics). Any out-of-bounds index raises
 ``IndexError`` there. The mutation run (``make mutate``) finds such off-by-ones as mutants that
 every value-checking test lets through.
 """
@@ -37,6 +38,12 @@ b[:4] = a[:4]                                    # identical boxes
 b[4:8] = a[4:8] * [1, 1, 1, 0.5, 0.5, 0.5, 1]    # nested
 for f in (bev_iou, iou_3d, bev_giou, giou_3d):
     assert np.isfinite(f(a, b)).all()
+# an assignment whose every track and detection is in the dense sub-problem (no single pairs)
+from sttrack.tracking.association import assign_pairs
+ii, jj = (x.ravel().astype(np.int64) for x in np.indices((5, 6)))
+ti, di = assign_pairs((ii, jj, rng.uniform(0.0, 1.0, 30)), np.ones(5, np.int8),
+                      np.ones(6, np.int8), np.full(5, 2.0), np.ones(5, bool), np.ones(6, bool))
+assert len(ti) == 5 and len(set(di.tolist())) == 5
 seg = labelled_segment(frames=25, objects=12, seed=1, fp_per_frame=3.0, feature_dim=0)
 tracks = {}
 stt = STTTracker.build(checkpoint=packaged_checkpoint_path())

@@ -256,6 +256,12 @@ def test_class_birth_score_floors_births_of_one_class_not_updates(which, born):
         STTConfig(class_birth_score=(0.0, 1.5, 0.0))
 
 
+@pytest.mark.parametrize("name", ["class_min_score", "class_birth_score", "align_speed_mps"])
+def test_per_class_settings_need_three_values(name):
+    with pytest.raises(ValueError, match=f"{name} needs 3 values"):
+        STTConfig(**{name: (0.5, 0.0)})
+
+
 @needs_shipped
 def test_association_score_mode():
     det_t, frame = _clean_run(STTConfig(score_mode="detection"))

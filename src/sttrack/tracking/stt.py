@@ -318,6 +318,9 @@ class STTConfig(FrozenConfig):
             raise ValueError("assoc_threshold must be in (0, 1)")
         if not 0.0 <= self.min_score <= self.high_score <= 1.0:
             raise ValueError("need 0 <= min_score <= high_score <= 1")
+        for name in ("class_min_score", "class_birth_score", "align_speed_mps"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"{name} needs 3 values (vehicle, pedestrian, cyclist)")
         if any(not 0.0 <= v <= 1.0 for v in self.class_min_score):
             raise ValueError("class_min_score values must be in [0, 1]")
         if any(not 0.0 <= v <= 1.0 for v in self.class_birth_score):

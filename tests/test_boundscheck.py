@@ -7,9 +7,8 @@ others. This test runs the tracking and evaluation pipeline once in a subprocess
 bounds checking: the IoU kernels, an assignment that is dense throughout, the KF tracker
 (Kalman filter, sparse GIoU association, assignment), the STT tracker with the shipped
 checkpoint (the compiled feature kernels) and the evaluator (matching, CLEAR counts, identity
-metrics). Any out-of-bounds index raises
-``IndexError`` there. The mutation run (``make mutate``) finds such off-by-ones as mutants that
-every value-checking test lets through.
+metrics). Any out-of-bounds index raises ``IndexError`` there. The mutation run (``make mutate``)
+finds such off-by-ones as mutants that every value-checking test lets through.
 """
 
 from __future__ import annotations

@@ -369,7 +369,7 @@ class STTTracker:
             self._birth_floor[int(t)] = b
         # Per-type speed above which the heading is aligned with the velocity (a sign takes the
         # cyclists' value, an unknown type the vehicles', as a sorted lookup of the types gives).
-        known = [int(t) for t in (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)]
+        known = [int(t) for t in classes]
         self._align_mps = np.asarray(self.config.align_speed_mps, np.float64)[np.searchsorted(
             known, np.arange(len(self._class_floor))).clip(0, 2)]
         self.life = Lifecycle(self.config.lifecycle)

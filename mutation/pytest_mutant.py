@@ -82,7 +82,8 @@ def main() -> int:
             seconds.append(time.perf_counter() - t0)
             if status != 0:
                 return status
-        if baseline:
+        if baseline:  # a module without numba code leaves no cache folder behind
+            args.warm.mkdir(parents=True, exist_ok=True)
             (args.warm / STAGE_TIMES).write_text(json.dumps(seconds) + "\n")
         return 0
 

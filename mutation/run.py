@@ -23,7 +23,7 @@ Usage::
 
     python mutation/run.py [--modules src/sttrack/geometry/iou.py ...] [--sample N] [--seed S]
                            [--budget-min M] [--all-operators] [--worktree] [--out DIR] [--keep]
-                           [--reuse DIR] [--jobs N]
+                           [--reuse DIR [--resume]] [--jobs N]
 
 ``--jobs N`` runs N processes, each on its own copy of the tree (and its own baseline and warm
 numba cache) with every N-th mutant of each module; their reports (``--out``/shard-K) are
@@ -32,7 +32,9 @@ uses both cores of an idle 2-core machine.
 
 ``--reuse DIR`` runs in the temporary folder a ``--keep`` run left (its tree and its warm numba
 cache: the cache is keyed by the source files' paths, so only the same folder reuses it); it
-implies ``--keep``.
+implies ``--keep``. With ``--resume`` it goes on where that run stopped (a budget that ran out,
+a killed run): the mutants already run keep their outcomes, the pending ones run, and the report
+counts them all. A ``--jobs N`` run resumes one shard per folder, each with its own ``--reuse``.
 """
 
 from __future__ import annotations
@@ -244,37 +246,49 @@ def inert_reason(spans: list[tuple[tuple[int, int], tuple[int, int], str]],
 def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: dict[str, Any],
                   sample: int | None, seed: int, warm: Path, all_operators: bool = False,
                   budget_s: float | None = None,
-                  shard: tuple[int, int] = (0, 1)) -> dict[str, Any]:
+                  shard: tuple[int, int] = (0, 1), resume: bool = False) -> dict[str, Any]:
     """Runs one module's mutants; returns its counts and survivors.
 
     ``shard`` (k, n) runs only the k-th of n interleaved parts of the selected mutants (in
-    position order), so that n processes can share a module (``--jobs``).
+    position order), so that n processes can share a module (``--jobs``). ``resume`` goes on
+    with the mutants an earlier run of this tree left pending (its database, its selection and
+    its test command as they are; the baseline is not run again).
     """
     from cosmic_ray.work_db import WorkDB, use_db
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     bin_dir = Path(sys.executable).parent
-    test_cmd = mutant_command(tree, module, stages, warm)
-    baseline_s = run_baseline(test_cmd, tree, module)
-    timeout = settings.get("timeout-factor", 4.0) * baseline_s + 60.0
     slug = module.replace("/", "_").removesuffix(".py")
     cfg = tree / f".mutation-{slug}.toml"
     db = tree / f".mutation-{slug}.sqlite"
-    cfg.write_text(
-        "[cosmic-ray]\n"
-        f"module-path = {json.dumps(module)}\n"
-        f"timeout = {timeout:.0f}\n"
-        "excluded-modules = []\n"
-        f"test-command = {json.dumps(' '.join(test_cmd))}\n"
-        "[cosmic-ray.distributor]\nname = \"local\"\n")
-    init = _run([str(bin_dir / "cosmic-ray"), "init", str(cfg), str(db)], tree)
-    if init.returncode != 0:
-        raise SystemExit(f"{module}: cosmic-ray init failed:\n{init.stderr[-3000:]}")
+    if resume:
+        if not (cfg.is_file() and db.is_file()):
+            raise SystemExit(f"{module}: nothing to resume: no {db.name} in {tree}")
+        baseline_s = sum(json.loads((warm / "stage-seconds.json").read_text()))
+    else:
+        test_cmd = mutant_command(tree, module, stages, warm)
+        baseline_s = run_baseline(test_cmd, tree, module)
+        timeout = settings.get("timeout-factor", 4.0) * baseline_s + 60.0
+        cfg.write_text(
+            "[cosmic-ray]\n"
+            f"module-path = {json.dumps(module)}\n"
+            f"timeout = {timeout:.0f}\n"
+            "excluded-modules = []\n"
+            f"test-command = {json.dumps(' '.join(test_cmd))}\n"
+            "[cosmic-ray.distributor]\nname = \"local\"\n")
+        init = _run([str(bin_dir / "cosmic-ray"), "init", str(cfg), str(db)], tree)
+        if init.returncode != 0:
+            raise SystemExit(f"{module}: cosmic-ray init failed:\n{init.stderr[-3000:]}")
     with use_db(str(db), WorkDB.Mode.open) as work_db:
+        if resume:  # the selection is the earlier run's: every mutant it did not mark skipped
+            skipped = {item.job_id for item, result in work_db.completed_work_items
+                       if result.worker_outcome is WorkerOutcome.SKIPPED}
+        items = [*work_db.pending_work_items,
+                 *(item for item, _ in work_db.completed_work_items)] if resume else \
+            list(work_db.pending_work_items)
         # pending_work_items comes in a random order: sorted, a seeded sample is reproducible
-        items = sorted(work_db.pending_work_items,
-                       key=lambda i: [(m.start_pos, m.operator_name, m.occurrence)
-                                      for m in i.mutations])
+        items = sorted(items, key=lambda i: [(m.start_pos, m.operator_name, m.occurrence)
+                                             for m in i.mutations])
         keep = [i for i in items if all(selected(m.operator_name, m.occurrence, settings,
                                                  all_operators) for m in i.mutations)]
         n_excluded = len(items) - len(keep)
@@ -291,10 +305,14 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
             keep = random.Random(f"{seed}:{module}").sample(keep, sample)
         keep = keep[shard[0]::shard[1]]
         kept = {i.job_id for i in keep}
-        for item in items:
-            if item.job_id not in kept:
-                work_db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
-                                                           output="not sampled or excluded"))
+        if resume:
+            kept = {i.job_id for i in items} - skipped
+        else:
+            for item in items:
+                if item.job_id not in kept:
+                    work_db.set_result(item.job_id,
+                                       WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
+                                                  output="not sampled or excluded"))
     t0 = time.perf_counter()
     pristine = (tree / module).read_bytes()
     ex = subprocess.Popen([str(bin_dir / "cosmic-ray"), "exec", str(cfg), str(db)], cwd=tree,
@@ -415,11 +433,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", action="store_true", help="keep the temporary copy")
     parser.add_argument("--reuse", type=Path, default=None,
                         help="the temporary folder of an earlier --keep run, reused as it is")
+    parser.add_argument("--resume", action="store_true",
+                        help="with --reuse: go on with the mutants that run left pending")
     parser.add_argument("--jobs", type=int, default=1,
                         help="processes, each on its own copy of the tree and a share of every "
                              "module's mutants (reports merged in --out)")
     parser.add_argument("--shard", default="0/1", help=argparse.SUPPRESS)  # K/N, for --jobs
     args = parser.parse_args(argv)
+    if args.resume and args.reuse is None:
+        parser.error("--resume needs --reuse DIR (the folder of the run to go on with)")
     if args.jobs > 1:
         if args.reuse is not None:
             parser.error("--jobs does not combine with --reuse (each job has its own tree)")
@@ -445,7 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     args.keep = args.keep or args.reuse is not None
     try:
         tree = tmp / "tree"
-        if args.reuse:
+        if args.resume:
+            what = "kept tree of an earlier run, resumed"
+        elif args.reuse:
             what = "kept tree of an earlier run"
             for stale in tree.glob(".mutation-*"):
                 stale.unlink()
@@ -463,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
                                    config.get("settings", {}), args.sample, args.seed,
                                    tmp / "numba-warm", args.all_operators,
                                    None if args.budget_min is None else 60 * args.budget_min,
-                                   (k, n))
+                                   (k, n), resume=args.resume)
             report["modules"].append(result)
             score = "-" if result["score"] is None else f"{100 * result['score']:.0f} %"
             print(f"{module}: {result['killed']} killed, {result['survived']} survived of "

@@ -139,3 +139,64 @@ def test_a_stage_past_its_limit_is_stopped_and_counts_as_killed(tmp_path: Path) 
     assert mutant.run_stage(sleeper, dict(os.environ), 1.0) == 124
     assert time.perf_counter() - t0 < 30
     assert mutant.run_stage([sys.executable, "-c", "raise SystemExit(3)"], dict(os.environ), 30.0) == 3
+
+
+TINY = '''def clip(x, lo, hi):
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+def double(x):
+    return x * 2
+'''
+
+TINY_TESTS = '''from tinypkg.tiny import clip, double
+
+
+def test_clip():
+    assert (clip(0, 1, 3), clip(5, 1, 3), clip(2, 1, 3)) == (1, 3, 2)
+
+
+def test_double():
+    assert double(2) == 4
+'''
+
+
+def test_a_stopped_run_resumes_with_the_pending_mutants_only(runner, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """A run cut short goes on with --resume: finished mutants keep their outcomes."""
+    import shutil
+    import sqlite3
+
+    import tomllib
+    tree = tmp_path / "tree"
+    (tree / "src" / "tinypkg").mkdir(parents=True)
+    (tree / "src" / "tinypkg" / "__init__.py").write_text("")
+    (tree / "src" / "tinypkg" / "tiny.py").write_text(TINY)
+    (tree / "tests").mkdir()
+    (tree / "tests" / "test_tiny.py").write_text(TINY_TESTS)
+    (tree / "mutation").mkdir()
+    shutil.copy(ROOT / "mutation" / "pytest_mutant.py", tree / "mutation")
+    settings = tomllib.loads((ROOT / "mutation" / "modules.toml").read_text())["settings"]
+    module, stages, warm = "src/tinypkg/tiny.py", [["tests/test_tiny.py"]], tmp_path / "warm"
+    first = runner.mutate_module(tree, module, stages, settings, None, 0, warm)
+    # x < lo -> x <= lo and x > hi -> x >= hi return the bound that equals x: equivalent
+    assert (first["in_subset"], first["run"], first["killed"], first["survived"]) == (4, 4, 2, 2)
+    assert sorted(s["line"] for s in first["survivors"]) == [2, 4]
+    # cut short: one killed and one surviving mutant lose their outcomes (pending again), and
+    # the tests no longer kill anything, so only a mutant that runs again can change outcome
+    db = tree / ".mutation-src_tinypkg_tiny.sqlite"
+    with sqlite3.connect(db) as con:
+        rows = con.execute("select job_id, test_outcome from work_results").fetchall()
+        pending = [next(j for j, o in rows if o == "KILLED"), next(j for j, o in rows if o == "SURVIVED")]
+        con.executemany("delete from work_results where job_id = ?", [(j,) for j in pending])
+    (tree / "tests" / "test_tiny.py").write_text("def test_nothing():\n    pass\n")
+    resumed = runner.mutate_module(tree, module, stages, settings, None, 0, warm, resume=True)
+    assert (resumed["in_subset"], resumed["run"], resumed["killed"], resumed["survived"]) == \
+        (4, 4, 1, 3)
+    assert (tree / "src" / "tinypkg" / "tiny.py").read_text() == TINY
+    with pytest.raises(SystemExit, match="nothing to resume"):
+        runner.mutate_module(tmp_path / "empty", module, stages, settings, None, 0, warm,
+                             resume=True)

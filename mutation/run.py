@@ -131,6 +131,83 @@ def importers(src_root: Path, module_path: str) -> list[str]:
     return out
 
 
+JIT_DECORATORS = frozenset({"numba.njit", "numba.jit", "numba.vectorize", "numba.guvectorize",
+                            "numba.cfunc", "numba.stencil", "njit", "jit", "vectorize",
+                            "guvectorize", "cfunc", "stencil"})
+
+
+def _bindings(node: ast.AST, package: str, names: set[str]) -> list[tuple[str, str]]:
+    """(module of the package imported, name it binds) of one import statement."""
+    def known(t: str) -> str:
+        while t and t not in names:
+            t = t.rsplit(".", 1)[0] if "." in t else ""
+        return t
+    out = []
+    if isinstance(node, ast.Import):
+        for a in node.names:  # "import a.b" binds "a", "import a.b as c" binds "c"
+            out.append((known(a.name), a.asname or a.name.split(".")[0]))
+    elif isinstance(node, ast.ImportFrom):
+        base = node.module or ""
+        if node.level:
+            base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1]
+                            + ([base] if base else []))
+        for a in node.names:
+            out.append((known(f"{base}.{a.name}") or known(base), a.asname or a.name))
+    return [(t, b) for t, b in out if t]
+
+
+def compiled_dependents(src_root: Path, module_path: str) -> list[str]:
+    """The module and the modules whose numba-compiled code can hold code of it.
+
+    numba caches a compiled function with its compiled callees inside, keyed by its own file's
+    stamp only: a cached caller keeps the callee it was compiled against. Such a caller is a
+    ``numba.njit`` (or jit, vectorize, ...) function whose body names something imported from
+    the module, or from any module that imports it, directly or not (a re-export, or a caller
+    compiled against it, is reached that way). A module whose compiled code names none of these
+    keeps its cache: it imports the module for Python-level calls only. ``*`` imports count as
+    naming everything.
+
+    Args:
+        src_root: the ``src`` folder.
+        module_path: ``src/sttrack/...py``.
+
+    Returns:
+        ``package_dir/stem`` names, as :func:`importers` and pytest_mutant.py take them.
+    """
+    files = {p: ".".join(p.relative_to(src_root).with_suffix("").parts).removesuffix(".__init__")
+             for p in src_root.rglob("*.py")}
+    paths = {n: p for p, n in files.items()}
+    target = ".".join(Path(module_path).relative_to("src").with_suffix("").parts)
+    by_short = {"/".join(paths[n].relative_to(src_root).with_suffix("").parts[-2:]): n
+                for n in paths}
+    assert len(by_short) == len(paths), "two modules share a package_dir/stem name"
+    tainted = {by_short[s] for s in importers(src_root, module_path)}
+    stale = {target}
+    for name in tainted - {target}:
+        path = paths[name]
+        package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+        tree = ast.parse(path.read_text())
+        bound: set[str] = set()
+        star = False
+        for node in ast.walk(tree):
+            for t, b in _bindings(node, package, set(paths)):
+                if t in tainted:
+                    star = star or b == "*"
+                    bound.add(b)
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            if not any(ast.unparse(d.func if isinstance(d, ast.Call) else d) in JIT_DECORATORS
+                       for d in node.decorator_list):
+                continue
+            used = {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+            if star or used & bound:
+                stale.add(name)
+                break
+    return sorted("/".join(paths[n].relative_to(src_root).with_suffix("").parts[-2:])
+                  for n in stale)
+
+
 def _kill_tests_in(tree: Path) -> None:
     """Kills the process group of every process working in ``tree`` (Linux ``/proc``).
 
@@ -153,11 +230,12 @@ def mutant_command(tree: Path, module: str, stages: list[list[str]], warm: Path)
     """The command every mutant of ``module`` is tested with (run in ``tree``).
 
     Its stages run through ``mutation/pytest_mutant.py``, with a per-mutant numba cache copied
-    from ``warm`` minus the entries of the module and of the modules that import it.
+    from ``warm`` minus the entries of the module and of the modules whose compiled code can
+    hold code of it (:func:`compiled_dependents`).
     """
     tests = [t for stage in stages for t in [*stage, "+"]][:-1]
     return [sys.executable, "mutation/pytest_mutant.py", "--warm", str(warm), "--stale",
-            *importers(tree / "src", module), "--", *tests]
+            *compiled_dependents(tree / "src", module), "--", *tests]
 
 
 def run_baseline(cmd: list[str], tree: Path, module: str) -> float:
@@ -261,11 +339,18 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
     slug = module.replace("/", "_").removesuffix(".py")
     cfg = tree / f".mutation-{slug}.toml"
     db = tree / f".mutation-{slug}.sqlite"
+    # the unmutated module, kept beside the database: a run killed without its clean-up (SIGKILL,
+    # a lost machine) leaves its last mutant in the file, and a resumed run must not take that
+    # for the original (every later mutant would be a double one)
+    original = tree / f".mutation-{slug}.pristine"
     if resume:
-        if not (cfg.is_file() and db.is_file()):
-            raise SystemExit(f"{module}: nothing to resume: no {db.name} in {tree}")
+        if not (cfg.is_file() and db.is_file() and original.is_file()):
+            raise SystemExit(f"{module}: nothing to resume: no {db.name} and {original.name} "
+                             f"in {tree}")
+        (tree / module).write_bytes(original.read_bytes())
         baseline_s = sum(json.loads((warm / "stage-seconds.json").read_text()))
     else:
+        original.write_bytes((tree / module).read_bytes())
         test_cmd = mutant_command(tree, module, stages, warm)
         baseline_s = run_baseline(test_cmd, tree, module)
         timeout = settings.get("timeout-factor", 4.0) * baseline_s + 60.0
@@ -314,7 +399,7 @@ def mutate_module(tree: Path, module: str, stages: list[list[str]], settings: di
                                        WorkResult(worker_outcome=WorkerOutcome.SKIPPED,
                                                   output="not sampled or excluded"))
     t0 = time.perf_counter()
-    pristine = (tree / module).read_bytes()
+    pristine = original.read_bytes()
     ex = subprocess.Popen([str(bin_dir / "cosmic-ray"), "exec", str(cfg), str(db)], cwd=tree,
                           text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -471,6 +556,10 @@ def main(argv: list[str] | None = None) -> int:
             what = "kept tree of an earlier run, resumed"
         elif args.reuse:
             what = "kept tree of an earlier run"
+            for module in modules:  # a killed run may have left a mutant in the file
+                slug = module.replace("/", "_").removesuffix(".py")
+                if (tree / f".mutation-{slug}.pristine").is_file():
+                    (tree / module).write_bytes((tree / f".mutation-{slug}.pristine").read_bytes())
             for stale in tree.glob(".mutation-*"):
                 stale.unlink()
         else:

@@ -193,10 +193,54 @@ def test_a_stopped_run_resumes_with_the_pending_mutants_only(runner, tmp_path: P
         pending = [next(j for j, o in rows if o == "KILLED"), next(j for j, o in rows if o == "SURVIVED")]
         con.executemany("delete from work_results where job_id = ?", [(j,) for j in pending])
     (tree / "tests" / "test_tiny.py").write_text("def test_nothing():\n    pass\n")
+    # a run killed without its clean-up leaves its mutant in the file: not the original
+    (tree / "src" / "tinypkg" / "tiny.py").write_text(TINY.replace("x * 2", "x * 3"))
     resumed = runner.mutate_module(tree, module, stages, settings, None, 0, warm, resume=True)
     assert (resumed["in_subset"], resumed["run"], resumed["killed"], resumed["survived"]) == \
         (4, 4, 1, 3)
+    # the two re-run mutants are single mutants of the original, not of the left-over one
+    removed = [line[1:] for s in resumed["survivors"] for line in s["diff"].splitlines()
+               if line.startswith("-") and not line.startswith("---")]
+    assert len(removed) == 3 and all(line in TINY.splitlines() for line in removed)
     assert (tree / "src" / "tinypkg" / "tiny.py").read_text() == TINY
     with pytest.raises(SystemExit, match="nothing to resume"):
         runner.mutate_module(tmp_path / "empty", module, stages, settings, None, 0, warm,
                              resume=True)
+
+
+def test_only_compiled_callers_lose_their_numba_cache(runner, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """A module whose numba code calls the mutated one (directly, via a re-export or a compiled
+    caller) is recompiled; one that calls it from Python only keeps its cache."""
+    pkg = tmp_path / "src" / "pkg"
+    pkg.mkdir(parents=True)
+    files = {
+        "__init__.py": "from pkg.a import f as exported\n",
+        "a.py": "import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n",
+        # compiled code calling f: stale
+        "b.py": "import numba\nfrom pkg.a import f\n\n@numba.njit(cache=True)\ndef g(x):\n"
+                "    return f(x)\n",
+        # f called from Python, compiled code of its own: keeps its cache
+        "c.py": "import numba\nfrom pkg.a import f\n\n@numba.njit(cache=True)\ndef h(x):\n"
+                "    return x * 2\n\ndef py(x):\n    return f(h(x))\n",
+        # compiled caller of b's compiled caller, through a module alias: stale
+        "d.py": "import numba\nfrom pkg import b as bee\n\n@numba.njit\ndef k(x):\n"
+                "    return bee.g(x)\n",
+        # the package's re-export of f, called from compiled code: stale
+        "e.py": "from numba import njit\nfrom pkg import exported\n\n@njit\ndef m(x):\n"
+                "    return exported(x)\n",
+        # a name shadowing nothing imported from the tainted modules: keeps its cache
+        "f.py": "import numba\nimport numpy as np\nfrom pkg import c\n\n@numba.njit\ndef n(x):\n"
+                "    return np.sqrt(x)\n",
+        # does not import a at all
+        "g.py": "import numba\n\n@numba.njit\ndef f(x):\n    return x\n",
+    }
+    for name, text in files.items():
+        (pkg / name).write_text(text)
+    stale = runner.compiled_dependents(tmp_path / "src", "src/pkg/a.py")
+    assert stale == ["pkg/a", "pkg/b", "pkg/d", "pkg/e"]
+    assert "pkg/c" in runner.importers(tmp_path / "src", "src/pkg/a.py")  # the old, wider rule
+    # the real tree: the KF calls association's kernels from Python, so its cache stays warm
+    src = ROOT / "src"
+    assert runner.compiled_dependents(src, "src/sttrack/tracking/association.py") == \
+        ["tracking/association"]
+    assert "tracking/association" in runner.compiled_dependents(src, "src/sttrack/geometry/iou.py")

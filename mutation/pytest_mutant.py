@@ -5,6 +5,11 @@ against an unmutated callee in another module keeps the old callee inlined. So e
 a fresh cache directory: a copy of the warm cache of the unmutated tree with every entry of the
 mutated module and of the modules that import it (transitively) removed; the rest stays valid.
 
+The bounds-checked pipeline of ``tests/test_boundscheck.py`` (``NUMBA_BOUNDSCHECK=1``) gets the
+same treatment from a second warm cache (``--warm`` with ``-boundscheck`` appended), passed as
+``STTRACK_BOUNDSCHECK_CACHE``: without it that stage compiled every kernel cold for each mutant
+(~2 minutes).
+
 The tests run in stages (``+`` between them): pytest starts once per stage and the next stage
 runs only when this one passed, so a mutant killed by the first (fast) stage never pays for
 importing and collecting the slow ones (torch, the pinned-accuracy runs). The stages share the
@@ -61,13 +66,18 @@ def main() -> int:
         elif arg != "--":
             stages[-1].append(arg)
     tree = Path.cwd()
+    # tests/test_boundscheck.py compiles with NUMBA_BOUNDSCHECK=1 into a cache of its own
+    checked_warm = args.warm.with_name(args.warm.name + "-boundscheck")
     with tempfile.TemporaryDirectory(prefix="numba-mutant-") as tmp:
-        cache = Path(tmp) / "cache"
+        cache, checked = Path(tmp) / "cache", Path(tmp) / "boundscheck"
         if os.environ.get("MUTATION_BASELINE") == "1":
-            cache = args.warm  # the unmutated run fills the warm cache itself
+            cache, checked = args.warm, checked_warm  # the unmutated run fills the warm caches
+            checked.mkdir(parents=True, exist_ok=True)
         else:
             fresh_cache(args.warm, args.stale, cache)
+            fresh_cache(checked_warm, args.stale, checked)
         env = {**os.environ, "NUMBA_CACHE_DIR": str(cache),
+               "STTRACK_BOUNDSCHECK_CACHE": str(checked),
                "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
         baseline = os.environ.get("MUTATION_BASELINE") == "1"
         limits = [] if baseline else stage_limits(args.warm)

@@ -57,7 +57,10 @@ print("bounds ok")
 
 
 def test_pipeline_runs_with_bounds_checking(tmp_path: Path) -> None:
-    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+    # a cache of its own (bounds-checked code must not mix with the normal cache); the mutation
+    # runner passes one warmed by the unmutated tree, minus the mutated module's entries
+    cache = os.environ.get("STTRACK_BOUNDSCHECK_CACHE") or str(tmp_path / "numba")
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": cache,
            "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT)])}
     # cwd: the tree, so that mutation/run.py finds (and stops) it by its working folder
     run = subprocess.run([sys.executable, "-c", WORKLOAD], env=env, cwd=ROOT,

@@ -219,3 +219,27 @@ def test_lifecycle_record_follows_the_numpy_rules():
         np.testing.assert_array_equal(life.ids, ids)
         assert life.id_str.tolist() == [str(i) for i in ids]
         assert life.hits.dtype == np.int64 and life.types.dtype == np.int8
+
+
+def test_split_separates_isolated_pairs_from_the_dense_problem():
+    """_split's contract, entry by entry: a pair whose track and detection have no other
+    candidate is isolated; every other pair goes to one cost matrix over the remaining rows and
+    columns (ascending), inadmissible cells set to a constant above any sum of costs."""
+    from sttrack.tracking.association import _split
+
+    # track 0 - det 4 alone; tracks 1, 3 and dets 0, 2 share candidates; track 2 has none;
+    # det 1 has none; track 4 - det 3 alone
+    pairs = [(0, 4, 0.5), (1, 0, 0.25), (1, 2, 1.0), (3, 2, 0.75), (4, 3, -0.5)]
+    ei = np.array([p[0] for p in pairs], np.int64)
+    ej = np.array([p[1] for p in pairs], np.int64)
+    ec = np.array([p[2] for p in pairs])
+    single_r, single_c, rest_r, rest_c, sub, sub_ok = _split(ei, ej, ec, 5, 5)
+    assert single_r.tolist() == [0, 4] and single_c.tolist() == [4, 3]
+    assert rest_r.tolist() == [1, 3] and rest_c.tolist() == [0, 2]
+    big = 1e6 + 2.0 * 3.0  # the sum of |cost| is 3
+    np.testing.assert_array_equal(sub, [[0.25, 1.0], [big, 0.75]])
+    np.testing.assert_array_equal(sub_ok, [[True, True], [False, True]])
+    # no dense problem at all: every pair isolated
+    single_r, single_c, rest_r, rest_c, sub, sub_ok = _split(ei[[0, 4]], ej[[0, 4]], ec[[0, 4]], 5, 5)
+    assert single_r.tolist() == [0, 4] and rest_r.size == 0 and rest_c.size == 0
+    assert sub.shape == (0, 0)

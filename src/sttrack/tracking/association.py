@@ -89,7 +89,7 @@ def _split(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, m: int, n: int
             row_pos[i] = r
             r += 1
     rest_c = np.zeros(n, np.int64)
-    col_pos = np.full(n, -1, np.int64)
+    col_pos = np.empty(n, np.int64)  # read only at the columns of the dense problem
     c2 = 0
     for j in range(n):
         if col_deg[j] > 0 and not col_single[j]:
@@ -110,15 +110,14 @@ def _split(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, m: int, n: int
 @numba.njit(cache=True)
 def _admissible_dense(cost: np.ndarray, gate: np.ndarray, track_types: np.ndarray,
                       det_types: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Admissible pairs of an (M, N) cost matrix, row-major (gate (M, N) or (M, 1))."""
+    """Admissible pairs of an (M, N) cost matrix, row-major (gate (M, N), broadcast or not)."""
     m, n = cost.shape
     ok = np.zeros((m, n), np.bool_)
     k = 0
     for i in range(m):
         for j in range(n):
             c = cost[i, j]
-            g = gate[i, j] if gate.shape[1] > 1 else gate[i, 0]
-            if track_types[i] == det_types[j] and np.isfinite(c) and c <= g:
+            if track_types[i] == det_types[j] and np.isfinite(c) and c <= gate[i, j]:
                 ok[i, j] = True
                 k += 1
     ei = np.empty(k, np.int64)
@@ -187,7 +186,7 @@ def _solve(split: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarr
            ) -> tuple[np.ndarray, np.ndarray]:
     """Solves a :func:`_split` problem; (K,) rows ascending and (K,) their columns."""
     rows, cols, rest_r, rest_c, sub, sub_ok = split
-    if len(rest_r) and len(rest_c):
+    if len(rest_r):  # a row that is not isolated has a column that is not: both or neither
         r, c = linear_sum_assignment(sub)
         return _merge(rows, cols, rest_r, rest_c, r, c, sub_ok)  # type: ignore[no-any-return]
     return rows, cols
@@ -252,11 +251,7 @@ def assign(
     rows = np.zeros(0, np.int64)
     cols = np.zeros(0, np.int64)
     if m and n:
-        gate_arr = np.asarray(gate, np.float64)
-        if gate_arr.ndim == 2 and gate_arr.shape == (m, 1):
-            gate_mg = gate_arr  # the usual per-track gate: no (M, N) broadcast needed
-        else:
-            gate_mg = np.broadcast_to(gate_arr, (m, n))
+        gate_mg = np.broadcast_to(np.asarray(gate, np.float64), (m, n))  # a view: no copy
         ei, ej, ec = _admissible_dense(cost, gate_mg, np.asarray(track_types),
                                        np.asarray(det_types))
         rows, cols = _solve(_split(ei, ej, ec, m, n))

@@ -120,3 +120,17 @@ def test_gated_pairs_keep_every_pair_that_passes_the_gate(gate):
     assert len(must) > 30 and sum(exact[p] <= 0 for p in must) >= 15  # disjoint pairs among them
     assert must <= set(zip(ii.tolist(), jj.tolist(), strict=True))
     np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)
+
+
+def test_giou_costs_stay_in_their_range_for_identical_boxes():
+    """giou_cost's documented range [0, 2]: for identical boxes the polygon areas round to a GIoU
+    a few ulps above 1 (a cost of about -5e-15 for 22 of these 2000 boxes without the clamp)."""
+    rng = np.random.default_rng(0)
+    n = 2000
+    boxes = np.column_stack([rng.uniform(-500, 500, (n, 2)), rng.uniform(-1, 1, n),
+                             rng.uniform(0.3, 6, (n, 3)), rng.uniform(-np.pi, np.pi, n)])
+    types = np.zeros(n, np.int8)
+    ei, ej, ec = giou_pairs(boxes, boxes, types, types, np.full(n, 0.01))
+    same = ei == ej
+    assert same.sum() == n
+    assert (ec[same] >= 0.0).all() and (ec <= 2.0).all()

@@ -134,3 +134,20 @@ def test_giou_costs_stay_in_their_range_for_identical_boxes():
     same = ei == ej
     assert same.sum() == n
     assert (ec[same] >= 0.0).all() and (ec <= 2.0).all()
+
+
+def test_pairs_that_provably_fail_the_gate_are_left_out():
+    """giou_pairs' documented pruning ("less those that provably fail the gate"): two unit cubes
+    4 m apart have GIoU 2 / 5 - 1 = -0.6, and their hull's lower bound proves it under -0.1, so
+    a gate of -0.1 leaves the pair out; without a gate it is listed at cost 1.6."""
+    a = np.array([[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0]])
+    b = np.array([[4.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0]])
+    types = np.zeros(1, np.int8)
+    ei, ej, ec = giou_pairs(a, b, types, types, np.full(1, 10.0))
+    assert ei.tolist() == [0] and ej.tolist() == [0]
+    np.testing.assert_allclose(ec, [1.6], rtol=1e-12)
+    ei, ej, ec = giou_pairs(a, b, types, types, np.full(1, 10.0), giou_min=np.full(1, -0.1))
+    assert ei.size == 0
+    # a gate the pair passes keeps it (the bound only removes pairs it proves fail)
+    ei, ej, ec = giou_pairs(a, b, types, types, np.full(1, 10.0), giou_min=np.full(1, -0.65))
+    assert ei.tolist() == [0]

@@ -9,8 +9,11 @@ numba cache, ``pytest -x`` per stage) and restores the file.
 
 Usage::
 
-    python mutation/recheck.py DB.sqlite [--module src/sttrack/geometry/iou.py] [--worktree]
-                               [--out FILE.json]
+    python mutation/recheck.py DB.sqlite [DB.sqlite ...] [--module src/sttrack/geometry/iou.py]
+                               [--worktree] [--out FILE.json] [--jobs N]
+
+Several databases (the shards of a ``run.py --jobs`` run) are rechecked together. ``--jobs N``
+runs N processes, each on its own copy of the tree with every N-th survivor, and merges them.
 
 ``--module`` defaults to the module the database was made for. A survivor whose diff no longer
 applies (the module changed since) is reported as such, not run, and so is one that
@@ -52,13 +55,18 @@ def main(argv: list[str] | None = None) -> int:
     """Command line: see the module docstring."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("db", type=Path, help="cosmic-ray database of a kept run")
+    parser.add_argument("db", type=Path, nargs="+", help="cosmic-ray databases of a kept run")
     parser.add_argument("--module", default=None, help="the mutated module (default: the db's)")
     parser.add_argument("--worktree", action="store_true",
                         help="test against a copy of the working tree instead of git HEAD")
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    parser.add_argument("--jobs", type=int, default=1, help="processes, each on its own tree")
+    parser.add_argument("--shard", default="0/1", help=argparse.SUPPRESS)  # K/N, for --jobs
     args = parser.parse_args(argv)
-    found = survivors(args.db)
+    if args.jobs > 1:
+        return _run_jobs(args)
+    k, n = (int(x) for x in args.shard.split("/"))
+    found = [s for db in args.db for s in survivors(db)][k::n]
     modules = {s["module"] for s in found}
     module = args.module or (modules.pop() if len(modules) == 1 else None)
     if module is None:
@@ -92,13 +100,38 @@ def main(argv: list[str] | None = None) -> int:
             results.append({**s, "outcome": outcome,
                             "seconds": round(time.perf_counter() - t0, 1)})
             print(f"{module}:{s['line']} {s['operator']}: {outcome}", file=sys.stderr)
-    report = {"tree": what, "module": module, "db": str(args.db), "survivors": results,
+    report = {"tree": what, "module": module, "db": [str(d) for d in args.db],
+              "survivors": results,
               "killed": sum(r["outcome"] == "killed" for r in results),
               "survived": sum(r["outcome"] == "survived" for r in results)}
     if args.out is not None:
         part = args.out.with_name(args.out.name + ".tmp")
         part.write_text(json.dumps(report, indent=2) + "\n")
         part.replace(args.out)
+    print(json.dumps({k: v for k, v in report.items() if k != "survivors"}))
+    return 0
+
+
+def _run_jobs(args: argparse.Namespace) -> int:
+    """Runs ``args.jobs`` shards of the recheck in parallel and merges their reports."""
+    if args.out is None:
+        raise SystemExit("--jobs needs --out (each shard writes its part beside it)")
+    parts = [args.out.with_name(f"{args.out.stem}.shard-{k}.json") for k in range(args.jobs)]
+    extra = (["--module", args.module] if args.module else []) + \
+        (["--worktree"] if args.worktree else [])
+    procs = [subprocess.Popen([sys.executable, __file__, *map(str, args.db), *extra,
+                               "--shard", f"{k}/{args.jobs}", "--out", str(parts[k])])
+             for k in range(args.jobs)]
+    if any(p.wait() for p in procs):
+        return 1
+    reports = [json.loads(p.read_text()) for p in parts]
+    report = {**reports[0], "survivors": sorted(
+        (s for r in reports for s in r["survivors"]), key=lambda s: (s["line"], s["operator"]))}
+    for key in ("killed", "survived"):
+        report[key] = sum(r[key] for r in reports)
+    part = args.out.with_name(args.out.name + ".tmp")
+    part.write_text(json.dumps(report, indent=2) + "\n")
+    part.replace(args.out)
     print(json.dumps({k: v for k, v in report.items() if k != "survivors"}))
     return 0
 

@@ -243,3 +243,15 @@ def test_split_separates_isolated_pairs_from_the_dense_problem():
     single_r, single_c, rest_r, rest_c, sub, sub_ok = _split(ei[[0, 4]], ej[[0, 4]], ec[[0, 4]], 5, 5)
     assert single_r.tolist() == [0, 4] and rest_r.size == 0 and rest_c.size == 0
     assert sub.shape == (0, 0)
+
+
+def test_a_cost_equal_to_the_gate_is_admissible():
+    """The gate is inclusive (documented for assign and assign_pairs): a pair whose cost equals
+    it exactly is matched, one a hair above is not."""
+    cost = np.array([[0.5, np.inf], [np.inf, np.nextafter(0.5, 1.0)]])
+    types = np.ones(2, np.int8)
+    got = assign(cost, types, types, 0.5)
+    assert got.tracks.tolist() == [0] and got.detections.tolist() == [0]
+    pairs = (np.array([0, 1]), np.array([0, 1]), np.array([0.5, np.nextafter(0.5, 1.0)]))
+    ti, di = assign_pairs(pairs, types, types, np.full(2, 0.5), np.ones(2, bool), np.ones(2, bool))
+    assert ti.tolist() == [0] and di.tolist() == [0]

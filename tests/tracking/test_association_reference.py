@@ -151,3 +151,72 @@ def test_pairs_that_provably_fail_the_gate_are_left_out():
     # a gate the pair passes keeps it (the bound only removes pairs it proves fail)
     ei, ej, ec = giou_pairs(a, b, types, types, np.full(1, 10.0), giou_min=np.full(1, -0.65))
     assert ei.tolist() == [0]
+
+
+def test_positive_gates_leave_out_every_disjoint_pair():
+    """With a positive gate no disjoint pair can pass (their GIoU is <= 0), so giou_pairs leaves
+    them all out, even where the hull bound is too loose to prove it: a box stacked on another
+    (level centres, apart in height) has a bound far above any gate."""
+    a = np.array([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0]])
+    b = np.array([[0.2, 0.1, 1.6, 4.0, 2.0, 1.5, 0.3]])  # 0.1 m above the first
+    types = np.zeros(1, np.int8)
+    assert giou_pairs(a, b, types, types, np.full(1, 10.0))[0].tolist() == [0]
+    assert giou_pairs(a, b, types, types, np.full(1, 10.0), np.full(1, 0.3))[0].size == 0
+
+
+@pytest.mark.parametrize("gate", [-0.6, -0.3, -0.1])
+def test_gated_pairs_keep_every_pair_that_passes_the_gate_short_and_wide(gate):
+    """The pruning's completeness (as above) for boxes lower than 1 m and boxes whose width
+    exceeds their length: the hull bound scales with the taller height and takes each disc
+    radius from the shorter side, and a bound that divides by the height, or takes a radius from
+    the width alone, prunes admissible pairs of such boxes."""
+    rng = np.random.default_rng(8)
+    n = 80
+    a = np.column_stack([rng.uniform(-6, 6, (n, 2)), np.zeros(n), rng.uniform(0.3, 0.6, n),
+                         rng.uniform(1.0, 2.0, n), rng.uniform(0.2, 0.6, n),
+                         rng.uniform(-np.pi, np.pi, n)])  # width > length, below 1 m
+    b = a.copy()
+    b[:, 0:2] += rng.normal(0.0, 0.8, (n, 2))
+    b[:, 3] = rng.uniform(0.3, 0.6, n)
+    b[:, 4] = rng.uniform(1.0, 2.0, n)
+    b[:, 6] = rng.uniform(-np.pi, np.pi, n)
+    types = np.ones(n, np.int8)
+    ii, jj, cc = giou_pairs(a, b, types, types, np.full(n, 3.0), np.full(n, gate))
+    exact = giou_3d(a, b)
+    dist = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    must = set(zip(*np.nonzero((dist <= 3.0) & (exact >= gate)), strict=True))
+    assert len(must) > 30 and sum(exact[p] <= 0 for p in must) >= 15
+    assert must <= set(zip(ii.tolist(), jj.tolist(), strict=True))
+    np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)
+
+
+def test_a_track_with_more_candidates_than_the_first_buffer():
+    """giou_pairs' output grows past its first capacity (4 M + 16 pairs): one track among 60
+    detections within its distance lists all 60, in detection order, with exact costs."""
+    rng = np.random.default_rng(3)
+    a = np.array([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.2]])
+    b = np.column_stack([rng.uniform(-3, 3, (60, 2)), np.zeros(60), np.full(60, 4.0),
+                         np.full(60, 2.0), np.full(60, 1.5), rng.uniform(-np.pi, np.pi, 60)])
+    ii, jj, cc = giou_pairs(a, b, np.zeros(1, np.int8), np.zeros(60, np.int8), np.full(1, 10.0))
+    assert ii.tolist() == [0] * 60 and jj.tolist() == list(range(60))
+    np.testing.assert_allclose(1.0 - cc, giou_3d(a, b)[0], atol=1e-12)
+
+
+@pytest.mark.parametrize(("m", "n"), [(0, 3), (3, 0), (0, 0)])
+def test_no_tracks_or_no_detections_give_no_pairs(m, n):
+    ii, jj, cc = giou_pairs(np.zeros((m, 7)), np.zeros((n, 7)), np.zeros(m, np.int8),
+                            np.zeros(n, np.int8), np.full(m, 5.0))
+    assert (ii.shape, jj.shape, cc.shape) == ((0,), (0,), (0,))
+    assert (ii.dtype, jj.dtype, cc.dtype) == (np.int64, np.int64, np.float64)
+
+
+def test_degenerate_boxes_with_a_small_hull():
+    """Two flat boxes (zero height) 0.1 m apart in height: union 0, hull 0.25 m x 0.1 m. giou_3d
+    says -1 (the hull has volume, however small); a test of the hull against 1 instead of 0 gives
+    0 here and nowhere in the test above."""
+    a = np.array([[0.0, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0]])
+    b = np.array([[0.0, 0.0, 0.1, 0.5, 0.5, 0.0, 0.0]])
+    want = giou_3d(a, b)
+    assert want[0, 0] == -1.0
+    idx = np.zeros(1, np.int64)
+    assert giou_3d_pairs(a, b, idx, idx).tolist() == [-1.0]

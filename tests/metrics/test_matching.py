@@ -136,6 +136,35 @@ def test_frame_edges_hold_every_pair_with_positive_iou():
         assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)  # then by pred row
 
 
+def test_frame_edges_of_a_crowd_outgrow_their_first_buffer():
+    """A frame of 20 x 20 overlapping boxes has 400 pairs, more than the 40 boxes the edge
+    buffers start with, after a sparse frame whose edges the growth must carry over."""
+    from sttrack.geometry.iou import bev_corners, iou_3d
+    from sttrack.metrics.matching import frame_edges
+
+    rng = np.random.default_rng(8)
+    n = 20
+
+    def boxes(centre_sd):
+        return np.column_stack([rng.normal(0, centre_sd, (n, 2)), np.zeros(n),
+                                rng.uniform(2, 3, (n, 3)), rng.uniform(-3, 3, n)])
+
+    gb = np.vstack([boxes(20.0), boxes(0.2)])
+    pb = np.vstack([boxes(20.0), boxes(0.2)])
+    off = np.array([0, n, 2 * n], np.int64)
+    e_off, eg, ep, iou = frame_edges(off, gb, bev_corners(gb), off, pb, bev_corners(pb))
+    assert e_off[2] - e_off[1] == n * n > len(gb) + len(pb)
+    for f in range(2):
+        want = iou_3d(gb[off[f]:off[f + 1]], pb[off[f]:off[f + 1]])
+        got = np.zeros_like(want)
+        sl = slice(e_off[f], e_off[f + 1])
+        got[eg[sl] - off[f], ep[sl] - off[f]] = iou[sl]
+        np.testing.assert_allclose(got, want, atol=1e-12)
+        assert (want > 0).sum() == e_off[f + 1] - e_off[f]
+        assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)
+    assert e_off[1] > 0  # the sparse frame has pairs to carry over
+
+
 # GT eviction where the matching is not a lone pair: a gt or a pred of the frame has two
 # can-match partners, so the pair goes through the full per-cutoff matching (issue 16).
 MULTI_CANDIDATE_EVICTION = [

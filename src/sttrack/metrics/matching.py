@@ -69,12 +69,9 @@ def frame_edges(gt_off: np.ndarray, gt_boxes: np.ndarray, gt_corners: np.ndarray
     pr_r = 0.5 * np.sqrt(pr_boxes[:, 3] ** 2 + pr_boxes[:, 4] ** 2)
     pr_x = pr_boxes[:, 0].copy()
     pr_y = pr_boxes[:, 1].copy()
-    max_p = 1
-    for f in range(n_frames):
-        max_p = max(max_p, pr_off[f + 1] - pr_off[f])
-    xs = np.empty(max_p)  # the frame's pred x, sorted
-    near = np.empty(max_p, np.int64)  # one gt's candidate pred rows, ascending
-    capacity = max(16, len(gt_r) + len(pr_r))
+    xs = np.empty(len(pr_r))  # the frame's pred x, sorted
+    near = np.empty(len(pr_r), np.int64)  # one gt's candidate pred rows, ascending
+    capacity = len(gt_r) + len(pr_r)  # > 0 wherever a frame has a pair; doubled when full
     cand_g = np.empty(capacity, np.int64)
     cand_p = np.empty(capacity, np.int64)
     iou = np.empty(capacity)
@@ -95,10 +92,10 @@ def frame_edges(gt_off: np.ndarray, gt_boxes: np.ndarray, gt_corners: np.ndarray
         for i in range(gt_off[f], gt_off[f + 1]):
             gx = gt_boxes[i, 0]
             gy = gt_boxes[i, 1]
-            # |dx| <= r_i + r_j <= reach for every pair passing the test below; the margin
-            # covers rounding, so the window holds every such pred.
+            # |dx| <= r_i + r_j <= reach for every pair passing the test below. No margin for
+            # rounding: a pred that rounding puts outside the window has centres r_i + r_j apart
+            # to within rounding, circumscribed circles that at most touch, and an IoU of 0.
             reach = gt_r[i] + r_max
-            reach += 1e-9 * (abs(gx) + reach) + 1e-9
             lo = np.searchsorted(sorted_x, gx - reach)
             hi = np.searchsorted(sorted_x, gx + reach, side="right")
             m = 0
@@ -186,7 +183,7 @@ def lsa_min(cost: np.ndarray) -> np.ndarray:
             j0 = j1
             if j0 == 0:
                 break
-    out = np.full(n, -1, np.int64)
+    out = np.empty(n, np.int64)  # with n <= m every row is assigned
     for j in range(1, m + 1):
         if p[j] != 0:
             out[p[j] - 1] = j - 1
@@ -229,7 +226,7 @@ def _find(parent: np.ndarray, x: int) -> int:
 def matching_workspace(n_rows: int, n_cols: int) -> np.ndarray:
     """Scratch memory for :func:`sparse_max_matching` on graphs of up to this many nodes."""
     n = n_rows + n_cols
-    work = np.zeros(4 * n + 1, np.int64)
+    work = np.zeros(4 * n, np.int64)
     work[2 * n:3 * n] = -1  # local indices
     return work
 
@@ -248,7 +245,7 @@ def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray
         n_cols: number of column nodes.
         er: (≥ n_edges,) row of each edge.
         ec: (≥ n_edges,) column of each edge.
-        ew: (≥ n_edges,) positive weight of each edge.
+        ew: (≥ n_edges,) positive weight of each edge; at most one edge per (row, column).
         n_edges: how many edges of ``er/ec/ew`` are used.
         match_col: (n_rows,) out: matched column per row (only matched rows are written).
         match_row: (n_cols,) out: matched row per column.
@@ -317,9 +314,8 @@ def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray
                 b = local[n_rows + ec[e2]]
                 rows[a] = er[e2]
                 cols[b] = ec[e2]
-                if ew[e2] > w[a, b]:
-                    w[a, b] = ew[e2]
-                    eidx[a, b] = e2
+                w[a, b] = ew[e2]
+                eidx[a, b] = e2
             assign = max_weight_matching(w)
             for a in range(n_r):
                 if assign[a] >= 0:
@@ -429,8 +425,7 @@ def sweep(gt_off: np.ndarray, gt_code: np.ndarray, gt_counts: np.ndarray, gt_bin
     rem_w = np.empty(max_e)
     rem_e = np.empty(max_e, np.int64)
     loc_edge = np.full(max_g, -1, np.int64)
-    work = np.zeros(4 * (max_g + max_p) + 1, np.int64)
-    work[2 * (len(work) // 4):3 * (len(work) // 4)] = -1
+    work = matching_workspace(max_g, max_p)
     # Per frame-local pred row: the cutoff indices [k_lo, k_hi] at which it is used, the next
     # row of the frame with the same id (-1: none) and, for an id's first row, its last row and
     # the highest score of its rows so far.

@@ -153,6 +153,22 @@ def test_pairs_that_provably_fail_the_gate_are_left_out():
     assert ei.tolist() == [0]
 
 
+def test_the_pruning_bound_uses_each_box_s_own_dimensions():
+    """The hull bound of two disjoint boxes that are neither cubes nor alike: a (4 x 1 x 2 m)
+    and b (4 x 1 x 1.5 m) end to end, centres 8 m apart. Union 14, hull 12 x 1 x 2 = 24: GIoU
+    -0.417. The bound (the inscribed discs' hull 8 + pi / 4 m^2 times the taller 2 m) is 17.57,
+    proving GIoU < -0.203: a gate of -0.45 keeps the pair, one of -0.15 leaves it out. Any box
+    dimension read from the wrong column moves the bound across one of the two gates."""
+    a = np.array([[0.0, 0.0, 0.0, 4.0, 1.0, 2.0, 0.0]])
+    b = np.array([[8.0, 0.0, 0.0, 4.0, 1.0, 1.5, 0.0]])
+    types = np.zeros(1, np.int8)
+    ei, _, ec = giou_pairs(a, b, types, types, np.full(1, 10.0), giou_min=np.full(1, -0.45))
+    assert ei.tolist() == [0]
+    np.testing.assert_allclose(1.0 - ec, [14 / 24 - 1], rtol=1e-12)
+    ei, _, _ = giou_pairs(a, b, types, types, np.full(1, 10.0), giou_min=np.full(1, -0.15))
+    assert ei.size == 0
+
+
 def test_positive_gates_leave_out_every_disjoint_pair():
     """With a positive gate no disjoint pair can pass (their GIoU is <= 0), so giou_pairs leaves
     them all out, even where the hull bound is too loose to prove it: a box stacked on another
@@ -190,16 +206,18 @@ def test_gated_pairs_keep_every_pair_that_passes_the_gate_short_and_wide(gate):
     np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)
 
 
-def test_a_track_with_more_candidates_than_the_first_buffer():
-    """giou_pairs' output grows past its first capacity (4 M + 16 pairs): one track among 60
-    detections within its distance lists all 60, in detection order, with exact costs."""
+def test_tracks_with_more_candidates_than_the_first_buffer():
+    """giou_pairs' output grows past its first capacity (M + N pairs): five tracks among 60
+    detections, each within distance of all of them, list 300 pairs, row-major, exact costs."""
     rng = np.random.default_rng(3)
-    a = np.array([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.2]])
+    a = np.column_stack([rng.uniform(-0.5, 0.5, (5, 2)), np.zeros(5), np.full(5, 4.0),
+                         np.full(5, 2.0), np.full(5, 1.5), rng.uniform(-np.pi, np.pi, 5)])
     b = np.column_stack([rng.uniform(-3, 3, (60, 2)), np.zeros(60), np.full(60, 4.0),
                          np.full(60, 2.0), np.full(60, 1.5), rng.uniform(-np.pi, np.pi, 60)])
-    ii, jj, cc = giou_pairs(a, b, np.zeros(1, np.int8), np.zeros(60, np.int8), np.full(1, 10.0))
-    assert ii.tolist() == [0] * 60 and jj.tolist() == list(range(60))
-    np.testing.assert_allclose(1.0 - cc, giou_3d(a, b)[0], atol=1e-12)
+    ii, jj, cc = giou_pairs(a, b, np.zeros(5, np.int8), np.zeros(60, np.int8), np.full(5, 10.0))
+    assert ii.tolist() == [i for i in range(5) for _ in range(60)]
+    assert jj.tolist() == list(range(60)) * 5
+    np.testing.assert_allclose(1.0 - cc, giou_3d(a, b).ravel(), atol=1e-12)
 
 
 @pytest.mark.parametrize(("m", "n"), [(0, 3), (3, 0), (0, 0)])

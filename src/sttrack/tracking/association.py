@@ -288,18 +288,13 @@ def _all_corners(boxes: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _giou3d(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray,
-            work: np.ndarray) -> float:
-    dx = a[i, 0] - b[j, 0]
-    dy = a[i, 1] - b[j, 1]
-    reach = 0.5 * (np.hypot(a[i, 3], a[i, 4]) + np.hypot(b[j, 3], b[j, 4]))
-    return _giou3d_near(a, b, i, j, ca, cb, work, dx * dx + dy * dy <= reach * reach)
-
-
-@numba.njit(cache=True)
 def _giou3d_near(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, cb: np.ndarray,
                  work: np.ndarray, circles_meet: bool) -> float:
-    """3D GIoU of ``a[i]``, ``b[j]``; ``circles_meet``: their circumscribed circles overlap."""
+    """3D GIoU of ``a[i]``, ``b[j]``.
+
+    ``circles_meet`` False: their circumscribed circles are known to be apart (the intersection
+    is then empty and not computed).
+    """
     top_i = min(a[i, 2] + 0.5 * a[i, 5], b[j, 2] + 0.5 * b[j, 5])
     bot_i = max(a[i, 2] - 0.5 * a[i, 5], b[j, 2] - 0.5 * b[j, 5])
     inter = 0.0
@@ -323,7 +318,8 @@ def _giou3d_pairs(a: np.ndarray, b: np.ndarray, ii: np.ndarray, jj: np.ndarray) 
     corners_b = _all_corners(b)
     work = np.empty((4, 16))
     for k in range(len(ii)):
-        out[k] = _giou3d(a, b, ii[k], jj[k], corners_a[ii[k]], corners_b[jj[k]], work)
+        # no shortcut for disjoint pairs: the clipping finds their empty intersection
+        out[k] = _giou3d_near(a, b, ii[k], jj[k], corners_a[ii[k]], corners_b[jj[k]], work, True)
     return out
 
 
@@ -355,7 +351,7 @@ def _giou_pairs(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m = a.shape[0]
     n = b.shape[0]
-    cap = 4 * m + 16
+    cap = m + n  # grown when a row does not fit
     ei = np.empty(cap, np.int64)
     ej = np.empty(cap, np.int64)
     ec = np.empty(cap)

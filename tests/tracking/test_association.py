@@ -255,3 +255,13 @@ def test_a_cost_equal_to_the_gate_is_admissible():
     pairs = (np.array([0, 1]), np.array([0, 1]), np.array([0.5, np.nextafter(0.5, 1.0)]))
     ti, di = assign_pairs(pairs, types, types, np.full(2, 0.5), np.ones(2, bool), np.ones(2, bool))
     assert ti.tolist() == [0] and di.tolist() == [0]
+
+
+def test_assignments_compare_and_hash_by_identity():
+    """An Assignment holds arrays: == compares identity (a field-wise == of arrays has no truth
+    value) and it hashes, so results can be kept in sets or as dict keys."""
+    cost = np.array([[0.1, 0.9], [0.8, 0.2]])
+    types = np.zeros(2, np.int8)
+    first, second = assign(cost, types, types, 1.0), assign(cost, types, types, 1.0)
+    assert first == first and first != second
+    assert len({first, second}) == 2

@@ -206,6 +206,12 @@ def test_gated_pairs_keep_every_pair_that_passes_the_gate_short_and_wide(gate):
     np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)
 
 
+def test_no_pairs_give_no_gious():
+    boxes = np.array([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0]])
+    out = giou_3d_pairs(boxes, boxes, np.zeros(0, np.int64), np.zeros(0, np.int64))
+    assert out.shape == (0,) and out.dtype == np.float64
+
+
 def test_tracks_with_more_candidates_than_the_first_buffer():
     """giou_pairs' output grows past its first capacity (M + N pairs): five tracks among 60
     detections, each within distance of all of them, list 300 pairs, row-major, exact costs."""

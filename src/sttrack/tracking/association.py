@@ -462,7 +462,7 @@ def giou_pairs(
                        np.ascontiguousarray(det_boxes, np.float64),
                        np.asarray(track_types), np.asarray(det_types),
                        np.asarray(max_center_dist, np.float64),
-                       np.full(m, -1.0) if giou_min is None else np.asarray(giou_min, np.float64),
+                       np.full(m, -np.inf) if giou_min is None else np.asarray(giou_min, np.float64),
                        np.ones(n, np.bool_) if det_ok is None else np.asarray(det_ok, np.bool_))
 
 

@@ -169,6 +169,17 @@ def test_the_pruning_bound_uses_each_box_s_own_dimensions():
     assert ei.size == 0
 
 
+def test_a_zero_gate_keeps_touching_boxes():
+    """Two unit cubes stacked face to face are disjoint with GIoU exactly 0 (their union fills
+    the hull): a gate of 0 admits them, so giou_pairs must list the pair (only positive gates
+    exclude every disjoint pair)."""
+    a = np.array([[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0]])
+    b = np.array([[0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0]])
+    types = np.zeros(1, np.int8)
+    ei, _, ec = giou_pairs(a, b, types, types, np.full(1, 10.0), giou_min=np.zeros(1))
+    assert ei.tolist() == [0] and ec.tolist() == [1.0]
+
+
 def test_positive_gates_leave_out_every_disjoint_pair():
     """With a positive gate no disjoint pair can pass (their GIoU is <= 0), so giou_pairs leaves
     them all out, even where the hull bound is too loose to prove it: a box stacked on another

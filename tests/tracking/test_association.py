@@ -7,6 +7,7 @@ definitions (:func:`giou_cost`, :func:`mahalanobis_cost`, :func:`assign`) on the
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -265,3 +266,15 @@ def test_assignments_compare_and_hash_by_identity():
     first, second = assign(cost, types, types, 1.0), assign(cost, types, types, 1.0)
     assert first == first and first != second
     assert len({first, second}) == 2
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.tracks = second.tracks  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(("m", "n"), [(0, 0), (0, 3), (3, 0)])
+def test_no_tracks_or_no_detections_leave_everything_unmatched(m, n):
+    for gate in (1.0, np.ones((m, 1)), np.ones((1, n))):
+        got = assign(np.zeros((m, n)), np.zeros(m, np.int8), np.zeros(n, np.int8), gate)
+        assert got.tracks.dtype == got.detections.dtype == np.int64
+        assert got.tracks.size == got.detections.size == 0
+        assert got.unmatched_tracks.tolist() == list(range(m))
+        assert got.unmatched_detections.tolist() == list(range(n))

@@ -217,6 +217,15 @@ def test_gated_pairs_keep_every_pair_that_passes_the_gate_short_and_wide(gate):
     np.testing.assert_allclose(1.0 - cc, exact[ii, jj], atol=1e-12)
 
 
+def test_a_detection_exactly_at_the_distance_is_a_candidate():
+    """The centre-distance prefilter is inclusive: a detection 5 m away (3-4-5) from a track
+    whose distance is 5 m is listed, one a little further is not."""
+    a = np.array([[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0]])
+    b = np.array([[3.0, 4.0, 0.0, 1.0, 1.0, 1.0, 0.0], [3.0, 4.001, 0.0, 1.0, 1.0, 1.0, 0.0]])
+    ei, ej, _ = giou_pairs(a, b, np.zeros(1, np.int8), np.zeros(2, np.int8), np.full(1, 5.0))
+    assert ei.tolist() == [0] and ej.tolist() == [0]
+
+
 def test_no_pairs_give_no_gious():
     boxes = np.array([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0]])
     out = giou_3d_pairs(boxes, boxes, np.zeros(0, np.int64), np.zeros(0, np.int64))

@@ -64,7 +64,7 @@ def _split(ei: np.ndarray, ej: np.ndarray, ec: np.ndarray, m: int, n: int
     """
     row_deg = np.zeros(m, np.int64)
     col_deg = np.zeros(n, np.int64)
-    row_last = np.full(m, -1, np.int64)
+    row_last = np.empty(m, np.int64)  # read only at rows with a candidate
     total = 0.0
     for k in range(len(ei)):  # row-major, so the sum (and the constant) never depends on layout
         row_deg[ei[k]] += 1
@@ -248,13 +248,9 @@ def assign(
     """
     cost = np.ascontiguousarray(cost, np.float64)
     m, n = cost.shape
-    rows = np.zeros(0, np.int64)
-    cols = np.zeros(0, np.int64)
-    if m and n:
-        gate_mg = np.broadcast_to(np.asarray(gate, np.float64), (m, n))  # a view: no copy
-        ei, ej, ec = _admissible_dense(cost, gate_mg, np.asarray(track_types),
-                                       np.asarray(det_types))
-        rows, cols = _solve(_split(ei, ej, ec, m, n))
+    gate_mg = np.broadcast_to(np.asarray(gate, np.float64), (m, n))  # a view: no copy
+    ei, ej, ec = _admissible_dense(cost, gate_mg, np.asarray(track_types), np.asarray(det_types))
+    rows, cols = _solve(_split(ei, ej, ec, m, n))
     t_free = np.ones(m, bool)
     t_free[rows] = False
     d_free = np.ones(n, bool)
@@ -308,7 +304,8 @@ def _giou3d_near(a: np.ndarray, b: np.ndarray, i: int, j: int, ca: np.ndarray, c
     hull = max(hull_area_into(ca, cb, work) * (top_u - bot_u), union)
     if union <= 0.0:
         return -1.0 if hull > 0.0 else 0.0
-    return min(max(inter / union - (hull - union) / hull, -1.0), 1.0)
+    # >= -1 without a clamp: inter / union >= 0 and (hull - union) / hull <= 1 in floats too
+    return min(inter / union - (hull - union) / hull, 1.0)
 
 
 @numba.njit(cache=True)

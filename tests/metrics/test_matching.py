@@ -136,6 +136,22 @@ def test_frame_edges_hold_every_pair_with_positive_iou():
         assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)  # then by pred row
 
 
+def test_frame_edges_find_small_boxes_that_overlap_at_a_corner():
+    """Two 0.6 m squares 0.82 m apart on their diagonal overlap in a 2 cm corner: their
+    circumscribed radii (0.424 m each) must come from the length and the width, squared; for
+    boxes under 1 m any other power shrinks the search radius below the distance."""
+    from sttrack.geometry.iou import bev_corners, iou_3d
+    from sttrack.metrics.matching import frame_edges
+
+    d = 0.82 / np.sqrt(2.0)
+    gb = np.array([[0.0, 0.0, 0.0, 0.6, 0.6, 1.7, 0.0]])
+    pb = np.array([[d, d, 0.0, 0.6, 0.6, 1.7, 0.0]])
+    off = np.array([0, 1], np.int64)
+    e_off, eg, ep, iou = frame_edges(off, gb, bev_corners(gb), off, pb, bev_corners(pb))
+    assert iou_3d(gb, pb)[0, 0] > 0
+    assert e_off.tolist() == [0, 1] and iou.tolist() == pytest.approx([iou_3d(gb, pb)[0, 0]])
+
+
 def test_frame_edges_of_a_crowd_outgrow_their_first_buffer():
     """A frame of 20 x 20 overlapping boxes has 400 pairs, more than the 40 boxes the edge
     buffers start with, after a sparse frame whose edges the growth must carry over."""

@@ -304,7 +304,7 @@ def sparse_max_matching(n_rows: int, n_cols: int, er: np.ndarray, ec: np.ndarray
             rows = np.empty(n_r, np.int64)
             cols = np.empty(n_c, np.int64)
             w = np.zeros((n_r, n_c))
-            eidx = np.full((n_r, n_c), -1, np.int64)
+            eidx = np.empty((n_r, n_c), np.int64)  # read only where an edge is
             for e2 in range(e, n_edges):
                 if work[er[e2]] == 1 and work[n_rows + ec[e2]] == 1:
                     continue

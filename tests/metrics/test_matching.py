@@ -113,9 +113,6 @@ def test_max_weight_matching_agrees_with_scipy():
 
 
 def test_frame_edges_hold_every_pair_with_positive_iou():
-    from sttrack.geometry.iou import bev_corners, iou_3d
-    from sttrack.metrics.matching import frame_edges
-
     rng = np.random.default_rng(4)
     n_g, n_p, frames = 30, 35, 3
     gb = np.column_stack([rng.uniform(-15, 15, (n_g * frames, 2)), rng.normal(0, 0.2, n_g * frames),
@@ -124,16 +121,26 @@ def test_frame_edges_hold_every_pair_with_positive_iou():
                           rng.uniform(0.5, 5, (n_p * frames, 3)), rng.uniform(-4, 4, n_p * frames)])
     g_off = np.arange(frames + 1, dtype=np.int64) * n_g
     p_off = np.arange(frames + 1, dtype=np.int64) * n_p
+    e_off = _assert_edges_are_the_dense_iou(g_off, gb, p_off, pb)
+    assert np.all(np.diff(e_off) > 5)
+
+
+def _assert_edges_are_the_dense_iou(g_off, gb, p_off, pb):
+    """frame_edges holds exactly the pairs of positive 3D IoU of each frame, sorted by gt row,
+    then pred row; returns its frame offsets."""
+    from sttrack.geometry.iou import bev_corners, iou_3d
+    from sttrack.metrics.matching import frame_edges
+
     e_off, eg, ep, iou = frame_edges(g_off, gb, bev_corners(gb), p_off, pb, bev_corners(pb))
-    for f in range(frames):
+    for f in range(len(g_off) - 1):
         want = iou_3d(gb[g_off[f]:g_off[f + 1]], pb[p_off[f]:p_off[f + 1]])
         got = np.zeros_like(want)
         sl = slice(e_off[f], e_off[f + 1])
         got[eg[sl] - g_off[f], ep[sl] - p_off[f]] = iou[sl]
         np.testing.assert_allclose(got, want, atol=1e-12)
-        assert (want > 0).sum() == e_off[f + 1] - e_off[f] > 5
-        assert np.all(np.diff(eg[sl]) >= 0)
-        assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)  # then by pred row
+        assert (want > 0).sum() == e_off[f + 1] - e_off[f]
+        assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)  # by gt row, then by pred row
+    return e_off
 
 
 def test_frame_edges_find_small_boxes_that_overlap_at_a_corner():
@@ -153,11 +160,8 @@ def test_frame_edges_find_small_boxes_that_overlap_at_a_corner():
 
 
 def test_frame_edges_of_a_crowd_outgrow_their_first_buffer():
-    """A frame of 20 x 20 overlapping boxes has 400 pairs, more than the 40 boxes the edge
-    buffers start with, after a sparse frame whose edges the growth must carry over."""
-    from sttrack.geometry.iou import bev_corners, iou_3d
-    from sttrack.metrics.matching import frame_edges
-
+    """A frame of 20 x 20 overlapping boxes has 400 pairs, more than the segment's 80 boxes the
+    edge buffers start with, after a sparse frame whose edges the growth must carry over."""
     rng = np.random.default_rng(8)
     n = 20
 
@@ -168,16 +172,8 @@ def test_frame_edges_of_a_crowd_outgrow_their_first_buffer():
     gb = np.vstack([boxes(20.0), boxes(0.2)])
     pb = np.vstack([boxes(20.0), boxes(0.2)])
     off = np.array([0, n, 2 * n], np.int64)
-    e_off, eg, ep, iou = frame_edges(off, gb, bev_corners(gb), off, pb, bev_corners(pb))
+    e_off = _assert_edges_are_the_dense_iou(off, gb, off, pb)
     assert e_off[2] - e_off[1] == n * n > len(gb) + len(pb)
-    for f in range(2):
-        want = iou_3d(gb[off[f]:off[f + 1]], pb[off[f]:off[f + 1]])
-        got = np.zeros_like(want)
-        sl = slice(e_off[f], e_off[f + 1])
-        got[eg[sl] - off[f], ep[sl] - off[f]] = iou[sl]
-        np.testing.assert_allclose(got, want, atol=1e-12)
-        assert (want > 0).sum() == e_off[f + 1] - e_off[f]
-        assert np.all(np.diff(eg[sl] * len(pb) + ep[sl]) > 0)
     assert e_off[1] > 0  # the sparse frame has pairs to carry over
 
 

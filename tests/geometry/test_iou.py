@@ -124,6 +124,8 @@ CASES = [
      (8 * (np.sqrt(2) - 1)) / (8 - 8 * (np.sqrt(2) - 1)), None, None),
     ("zero width box", [0, 0, 0, 2, 0, 1, 0], [0, 0, 0, 2, 2, 1, 0], 0.0, 0.0, None, None),
     ("two zero-size boxes", [0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], 0.0, 0.0, 0.0, 0.0),
+    # no volume in the union, a hull of 2 x 2 x 1 m: the 3D GIoU is IoU 0 - penalty 1
+    ("flat boxes apart in z", [0, 0, 0, 2, 2, 0, 0], [0, 0, 1, 2, 2, 0, 0], 1.0, 0.0, 1.0, -1.0),
     # shapely 2.2 gives area 0 for these two (a nested box touching the outer box's edges)
     ("nested at the end, shared edges", [0, 0, 0, 1, 1, 1, np.pi / 2],
      [0, 0.5, 0, 2, 1, 1, np.pi / 2], 0.5, 0.5, 0.5, 0.5),
@@ -146,7 +148,10 @@ def test_cases(a, b, bev, iou3, gbev, g3):
     if gbev is not None:
         assert bev_giou(a, b)[0, 0] == pytest.approx(gbev, abs=1e-12)
         assert giou_3d(a, b)[0, 0] == pytest.approx(g3, abs=1e-12)
-    for fn in (bev_iou, iou_3d, bev_giou, giou_3d):
+    # the ground-plane intersection itself, whatever the heights: IoU x union = area
+    areas = a[0, 3] * a[0, 4] + b[0, 3] * b[0, 4]
+    assert bev_intersection(a, b)[0, 0] == pytest.approx(bev * areas / (1 + bev), abs=1e-12)
+    for fn in (bev_iou, iou_3d, bev_giou, giou_3d, bev_intersection):
         assert np.isfinite(fn(a, b)).all()
 
 
@@ -206,3 +211,24 @@ def test_a_box_with_itself_scores_one_at_most() -> None:
         self_score = np.diag(fn(a, a))
         assert self_score.max() <= 1.0, fn.__name__
         np.testing.assert_allclose(self_score, 1.0, rtol=0, atol=1e-10, err_msg=fn.__name__)
+    from sttrack.geometry.iou import iou_3d_pair  # the evaluator's compiled pair IoU
+
+    corners = bev_corners(a)
+    pair = np.array([iou_3d_pair(a[i], corners[i], a[i], corners[i]) for i in range(len(a))])
+    assert pair.max() <= 1.0
+    np.testing.assert_allclose(pair, 1.0, rtol=0, atol=1e-10)
+
+
+def test_crossing_zero_area_boxes_stay_in_range() -> None:
+    """Boxes of zero length are segments; where two cross, the clipped "polygon" can round to an
+    area of ~2e-16 m², which makes the union negative and the unclipped GIoU -1 - 2e-16 (found
+    on random segments; a zero union alone gives exactly -1). Half the boxes are flat too."""
+    rng = np.random.default_rng(11)
+    n = 150
+    a = np.column_stack([rng.normal(0, 1, (n, 3)), rng.uniform(0.5, 5, (n, 3)),
+                         rng.uniform(-4, 4, n)])
+    a[:, 3] = 0.0
+    a[: n // 2, 5] = 0.0
+    for fn, low in ((bev_iou, 0.0), (iou_3d, 0.0), (bev_giou, -1.0), (giou_3d, -1.0)):
+        score = fn(a, a[::-1])
+        assert score.min() >= low and score.max() <= 1.0, fn.__name__

@@ -329,20 +329,20 @@ def _giou(a: FloatArray, b: FloatArray, three_d: bool) -> FloatArray:
     a = _as_boxes(a)
     b = _as_boxes(b)
     inter, union = _overlaps(a, b, three_d)
-    hull = _all_hull_areas(bev_corners(a), bev_corners(b)) if len(a) and len(b) else np.zeros(
-        (len(a), len(b)))
+    hull = _all_hull_areas(bev_corners(a), bev_corners(b))
     if three_d:
         top = np.maximum(a[:, None, 2] + 0.5 * a[:, None, 5], b[None, :, 2] + 0.5 * b[None, :, 5])
         bottom = np.minimum(a[:, None, 2] - 0.5 * a[:, None, 5],
                             b[None, :, 2] - 0.5 * b[None, :, 5])
         hull = hull * (top - bottom)
-    # The hull holds the union, up to rounding; never let rounding push GIoU outside (-1, 1].
+    # The hull holds the union, up to rounding; never let rounding push GIoU outside [-1, 1]:
+    # IoU can round above 1, and the clipped "polygon" of two crossing zero-area boxes can round
+    # to a few 1e-16 m², a negative union, a penalty above 1 (a zero union gives IoU 0 and a
+    # penalty of exactly 1 under a positive hull: -1 without a special case).
     hull = np.maximum(hull, union)
     iou = _ratio(inter, union)
     penalty = _ratio(hull - union, hull)
-    out = iou - penalty
-    out[(union <= 0) & (hull > 0)] = -1.0
-    return np.clip(out, -1.0, 1.0)
+    return np.clip(iou - penalty, -1.0, 1.0)
 
 
 def bev_giou(a: FloatArray, b: FloatArray) -> FloatArray:

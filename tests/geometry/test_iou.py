@@ -229,6 +229,12 @@ def test_crossing_zero_area_boxes_stay_in_range() -> None:
                          rng.uniform(-4, 4, n)])
     a[:, 3] = 0.0
     a[: n // 2, 5] = 0.0
+    b = a[::-1]
     for fn, low in ((bev_iou, 0.0), (iou_3d, 0.0), (bev_giou, -1.0), (giou_3d, -1.0)):
-        score = fn(a, a[::-1])
+        score = fn(a, b)
         assert score.min() >= low and score.max() <= 1.0, fn.__name__
+    from sttrack.geometry.iou import iou_3d_pair
+
+    ca, cb = bev_corners(a), bev_corners(b)
+    pair = np.array([[iou_3d_pair(a[i], ca[i], b[j], cb[j]) for j in range(n)] for i in range(n)])
+    assert pair.min() >= 0.0 and pair.max() <= 1.0

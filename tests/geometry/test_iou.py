@@ -124,6 +124,10 @@ CASES = [
      (8 * (np.sqrt(2) - 1)) / (8 - 8 * (np.sqrt(2) - 1)), None, None),
     ("zero width box", [0, 0, 0, 2, 0, 1, 0], [0, 0, 0, 2, 2, 1, 0], 0.0, 0.0, None, None),
     ("two zero-size boxes", [0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], 0.0, 0.0, 0.0, 0.0),
+    # two segments (zero width) whose hull is a triangle (b's lower end is inside it): no
+    # union, a hull of 5 m² (5 m³): GIoU = 0 - 1
+    ("segments, triangular hull", [2, 0, 0, 4, 0, 1, 0], [2, 1.5, 0, 2, 0, 1, np.pi / 2],
+     0.0, 0.0, -1.0, -1.0),
     # no volume in the union, a hull of 2 x 2 x 1 m: the 3D GIoU is IoU 0 - penalty 1
     ("flat boxes apart in z", [0, 0, 0, 2, 2, 0, 0], [0, 0, 1, 2, 2, 0, 0], 1.0, 0.0, 1.0, -1.0),
     # shapely 2.2 gives area 0 for these two (a nested box touching the outer box's edges)

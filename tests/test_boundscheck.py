@@ -5,7 +5,8 @@ an off-by-one in a kernel (a loop to 5 over a box's 4 corners, a scratch view sl
 can leave the results intact on the inputs the tests use while reading or corrupting memory on
 others. This test runs the tracking and evaluation pipeline once in a subprocess compiled with
 bounds checking: the IoU kernels, an assignment that is dense throughout, the KF tracker
-(Kalman filter, sparse GIoU association, assignment), the STT tracker with the shipped
+(Kalman filter, sparse GIoU association, assignment; the shipped CTRA model and the CA and CV
+ones, one with the Mahalanobis gate), the STT tracker with the shipped
 checkpoint (the compiled feature kernels) and the evaluator (matching, CLEAR counts, identity
 metrics). Any out-of-bounds index raises ``IndexError`` there. The mutation run (``make mutate``)
 finds such off-by-ones as mutants that every value-checking test lets through.
@@ -46,7 +47,14 @@ assert len(ti) == 5 and len(set(di.tolist())) == 5
 seg = labelled_segment(frames=25, objects=12, seed=1, fp_per_frame=3.0, feature_dim=0)
 tracks = {}
 stt = STTTracker.build(checkpoint=packaged_checkpoint_path())
-for name, tracker in (("kf", build_tracker("kf")), ("stt", stt)):
+# the shipped KF is CTRA with GIoU; the CA / CV kernels (per-axis predict and update, heading
+# alignment to the velocity) and the Mahalanobis gate run only in these two
+from sttrack.tracking.kalman import AssociationMetric, KalmanConfig, KalmanTracker, MotionModel
+ca = KalmanTracker(KalmanConfig(motion_model=MotionModel.CA))
+cv = KalmanTracker(KalmanConfig(motion_model=MotionModel.CV,
+                                association=AssociationMetric.MAHALANOBIS))
+for name, tracker in (("kf", build_tracker("kf")), ("kf-ca", ca), ("kf-cv-mahalanobis", cv),
+                      ("stt", stt)):
     tracks[name] = track_segment(tracker, seg)[0]
     assert len(tracks[name]) > 0, name
 for name, t in tracks.items():

@@ -146,6 +146,21 @@ class KalmanConfig(FrozenConfig):
         if not 0.0 <= self.low_score <= self.high_score <= 1.0:
             raise ValueError("need 0 <= low_score <= high_score <= 1")
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str = "config") -> KalmanConfig:
+        """:meth:`FrozenConfig.from_dict`, with each class table on its class's defaults.
+
+        A class table that leaves keys out gets that class's defaults (``[kf.pedestrian] q =
+        3.0`` keeps the pedestrian ``r_pos``, ``max_dist`` and ``align_speed``), not the generic
+        :class:`ClassParams` ones.
+        """
+        data = dict(data)
+        defaults = cls()
+        for name in ("vehicle", "pedestrian", "cyclist"):
+            if isinstance(data.get(name), dict):
+                data[name] = {**getattr(defaults, name).to_dict(), **data[name]}
+        return super().from_dict(data, where)
+
 
 def packaged_config_path() -> Path:
     """The shipped, tuned config file (``sttrack/configs/kf.toml``)."""

@@ -458,3 +458,24 @@ def test_ctra_jacobian_equals_finite_differences():
         np.testing.assert_allclose(state[0, [0, 1, 3, 4, 5]], _ctra_f(s, dt)[[0, 1, 3, 4, 5]],
                                    atol=1e-12)
         np.testing.assert_allclose(np.cos(state[0, 2]), np.cos(_ctra_f(s, dt)[2]), atol=1e-12)
+
+
+@pytest.mark.parametrize("model", [MotionModel.CA, MotionModel.CV, MotionModel.CTRA],
+                         ids=["ca", "cv", "ctra"])
+def test_box_heading_turns_to_the_direction_of_travel(model):
+    """A detector that reports every box heading backwards (180° off): once the track moves
+    faster than ``align_speed`` its box heading is turned to the side of its velocity. The car
+    drives towards -x (course ~3.04 rad), so a velocity read from the wrong components (vx = vy:
+    a course of 45°, 2 m/s) neither passes the speed test nor points the right way."""
+    frames = 30
+    truth = trajectory(frames, 40.0, 3.0, -10.0, 1.0)
+    seg = segment_from_world(truth[:, None], np.array([1], np.int8), ego_speed=0.0)
+    det = seg.detections
+    backwards = det.boxes.copy()
+    backwards[:, 6] = np.mod(backwards[:, 6] + 2 * np.pi, 2 * np.pi) - np.pi
+    seg = dataclasses.replace(seg, detections=dataclasses.replace(det, boxes=backwards))
+    tracks, _ = track_segment(KalmanTracker(_cfg(motion_model=model)), seg)
+    assert len(set(tracks.object_ids)) == 1
+    course = np.arctan2(1.0, -10.0)
+    off = np.mod(tracks.boxes[-10:, 6] - course + np.pi, 2 * np.pi) - np.pi  # the last frames
+    assert np.abs(off).max() < 0.05

@@ -6,7 +6,15 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sttrack.geometry.iou import bev_corners, bev_giou, bev_intersection, bev_iou, giou_3d, iou_3d
+from sttrack.geometry.iou import (
+    bev_corners,
+    bev_giou,
+    bev_intersection,
+    bev_iou,
+    giou_3d,
+    iou_3d,
+    iou_3d_pair,
+)
 
 
 def _corners(box):
@@ -191,8 +199,6 @@ def test_prefilter_matches_exhaustive():
 
 
 def test_compiled_pair_iou_equals_the_vectorised_one():
-    from sttrack.geometry.iou import iou_3d_pair
-
     rng = np.random.default_rng(5)
     a = np.column_stack([rng.uniform(-3, 3, (40, 2)), rng.normal(0, 0.5, 40),
                          rng.uniform(0.3, 5, (40, 3)), rng.uniform(-4, 4, 40)])
@@ -215,8 +221,6 @@ def test_a_box_with_itself_scores_one_at_most() -> None:
         self_score = np.diag(fn(a, a))
         assert self_score.max() <= 1.0, fn.__name__
         np.testing.assert_allclose(self_score, 1.0, rtol=0, atol=1e-10, err_msg=fn.__name__)
-    from sttrack.geometry.iou import iou_3d_pair  # the evaluator's compiled pair IoU
-
     corners = bev_corners(a)
     pair = np.array([iou_3d_pair(a[i], corners[i], a[i], corners[i]) for i in range(len(a))])
     assert pair.max() <= 1.0
@@ -237,8 +241,6 @@ def test_crossing_zero_area_boxes_stay_in_range() -> None:
     for fn, low in ((bev_iou, 0.0), (iou_3d, 0.0), (bev_giou, -1.0), (giou_3d, -1.0)):
         score = fn(a, b)
         assert score.min() >= low and score.max() <= 1.0, fn.__name__
-    from sttrack.geometry.iou import iou_3d_pair
-
     ca, cb = bev_corners(a), bev_corners(b)
     pair = np.array([[iou_3d_pair(a[i], ca[i], b[j], cb[j]) for j in range(n)] for i in range(n)])
     assert pair.min() >= 0.0 and pair.max() <= 1.0

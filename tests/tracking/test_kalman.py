@@ -472,10 +472,10 @@ def test_box_heading_turns_to_the_direction_of_travel(model):
     seg = segment_from_world(truth[:, None], np.array([1], np.int8), ego_speed=0.0)
     det = seg.detections
     backwards = det.boxes.copy()
-    backwards[:, 6] = np.mod(backwards[:, 6] + 2 * np.pi, 2 * np.pi) - np.pi
+    backwards[:, 6] = _wrap_ref(backwards[:, 6] + np.pi)
     seg = dataclasses.replace(seg, detections=dataclasses.replace(det, boxes=backwards))
     tracks, _ = track_segment(KalmanTracker(_cfg(motion_model=model)), seg)
     assert len(set(tracks.object_ids)) == 1
     course = np.arctan2(1.0, -10.0)
-    off = np.mod(tracks.boxes[-10:, 6] - course + np.pi, 2 * np.pi) - np.pi  # the last frames
+    off = _wrap_ref(tracks.boxes[-10:, 6] - course)  # the last frames
     assert np.abs(off).max() < 0.05

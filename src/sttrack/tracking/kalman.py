@@ -156,7 +156,7 @@ class KalmanConfig(FrozenConfig):
         """
         data = dict(data)
         defaults = cls()
-        for name in ("vehicle", "pedestrian", "cyclist"):
+        for name in _CLASS_KEYS:
             if isinstance(data.get(name), dict):
                 data[name] = {**getattr(defaults, name).to_dict(), **data[name]}
         return super().from_dict(data, where)
